@@ -14,6 +14,8 @@ import signal
 
 import can
 
+from dbc.frames import make_can_id, split_can_id
+
 
 class BusError(Exception):
     """The bus could not be opened: printed as one line by the command line."""
@@ -44,7 +46,9 @@ def close_bus(bus) -> None:
     try:
         bus.shutdown()
     except Exception:  # noqa: BLE001 - nothing left to do with a dead transport
-        pass
+        # the interface failed before python-can's own bookkeeping: do that part, or the
+        # bus's __del__ tries again at exit and prints a traceback
+        can.BusABC.shutdown(bus)
 
 
 def stop_flag() -> dict:
@@ -60,3 +64,16 @@ def write_report(path: str | None, report) -> None:
     if path:
         with open(path, "w") as f:
             json.dump(report, f)
+
+
+def can_id(msg: can.Message) -> int:
+    """The SocketCAN-style can_id of a received message (dbc/frames.py): identifier and flags."""
+    return make_can_id(msg.arbitration_id, msg.is_extended_id, msg.is_remote_frame, msg.is_error_frame)
+
+
+def message(cid: int, data: bytes) -> can.Message:
+    """A python-can message for a can_id and payload (a remote frame carries no data)."""
+    arb, ext, rtr, _ = split_can_id(cid)
+    if rtr:
+        return can.Message(arbitration_id=arb, is_extended_id=ext, is_remote_frame=True, dlc=0)
+    return can.Message(arbitration_id=arb, data=data, is_extended_id=ext)

@@ -1,9 +1,20 @@
 """Deterministic fault injection on the bus path between senders and receivers.
 
-`FaultInjector.transfer(frames, sender, t)` takes the frames one node puts on
-the bus in one period and returns what the receivers get, after the faults
-(a seeded random.Random, so a run is reproducible). It sits in the in-memory
-bus of `abs-sim simulate` (tools/closedloop.py). Kinds (`--fault KIND[:ARGS]`):
+Two parts, both seeded (random.Random), so a run is reproducible:
+
+* `FaultInjector.transfer(frames, sender, t, wire)` takes the frames one node
+  (PLANT or ECU) puts on the bus in one period and returns what the other
+  node receives after the faults. It sits in front of each receiver's
+  validation: in the in-memory bus of `abs-sim simulate` (tools/closedloop.py)
+  and, in `abs-sim run`, inside the receiving process (plant/__main__.py,
+  ecu/__main__.py), so both see the same frames for the same seed. Each
+  sender has its own random stream: the injector in the ECU process draws
+  exactly what the one in simulate draws for the plant's frames.
+* `ThirdNode.frames(k)`: the frames a third node puts on the bus in period k,
+  ahead of the plant's frames (a babbling node, a spoofer, a fuzzer). Both
+  receivers get them; in `abs-sim run` the plant process transmits them.
+
+Kinds (`--fault KIND[:ARGS]`, repeatable):
 
   drop:P                   each frame lost with probability P
   burst:NODE:START:DUR     every frame of NODE lost for START <= t < START + DUR (s)
@@ -12,20 +23,45 @@ bus of `abs-sim simulate` (tools/closedloop.py). Kinds (`--fault KIND[:ARGS]`):
   corrupt:P                one random bit of the frame flipped (the CRC no longer matches)
   stale:P                  the previous frame of that identifier sent again (a repeated counter)
   delay:N                  every frame delivered N periods late
+  flood:ID:RATE[:START[:DUR]]
+                           a babbling node sends ID (11 bit, e.g. 0x000) RATE times a second
+                           (from START for DUR s; default from t = 0 to the end); it wins
+                           arbitration against every higher identifier, and a scheduled
+                           frame that no longer fits in its period is lost
+  spoof:MSG                a third node sends MSG (a DBC message) at its cycle time, well
+                           formed, E2E-protected with its own alive counter (starting at a
+                           seeded random value), every signal raw 0
+  fuzz:N[:RATE]            N random frames (any 11- or 29-bit identifier, a quarter of them on
+                           the database's, DLC 0..8, random data, some remote frames) at RATE
+                           frames a second (default 20000) from t = 0
 
   kill:PROC@T              (abs-sim run only) SIGKILL the process PROC (ecu, plant,
                            hub, logger) once the simulated time reaches T s
 
-flood and spoof (a babbling or spoofing third node) are not implemented yet.
+The bus-capacity model of flood: per period the babbling frames of higher
+priority, then the scheduled frames of higher priority of both nodes (the
+other node's from its last period), must leave room for a frame at the
+bitrate; otherwise it is lost, as a mailbox overwritten by the next period's
+value. The fuzzer is not held to the bus capacity: it tests the receivers.
 """
 from __future__ import annotations
 
 import random
 from dataclasses import dataclass
 
+from dbc.e2e import COUNTER_MODULO
+from dbc.frames import EFF_FLAG, RTR_FLAG, SFF_MASK, frame_bits
+
 NODES = ("PLANT", "ECU")
-KINDS = ("drop", "burst", "dup", "reorder", "corrupt", "stale", "delay", "kill")
+KINDS = ("drop", "burst", "dup", "reorder", "corrupt", "stale", "delay", "flood", "spoof",
+         "fuzz", "kill")
+#: kinds that add a third node to the bus
+THIRD_NODE_KINDS = ("flood", "spoof", "fuzz")
 PROCESSES = ("ecu", "plant", "hub", "logger")
+DEFAULT_BITRATE = 500_000
+FUZZ_RATE = 20_000.0  # frames/s
+MAX_RATE = 1_000_000.0
+FLOOD_PAYLOAD = bytes(8)  # a babbling controller repeats one frame
 
 
 class FaultError(ValueError):
@@ -40,6 +76,10 @@ class Fault:
     start: float = 0.0
     duration: float = 0.0
     periods: int = 0
+    frame_id: int = 0  # flood
+    rate: float = 0.0  # flood, fuzz: frames/s
+    message: str = ""  # spoof
+    count: int = 0  # fuzz
 
     def __str__(self) -> str:
         if self.kind == "kill":
@@ -48,6 +88,14 @@ class Fault:
             return f"burst:{self.node}:{self.start:g}:{self.duration:g}"
         if self.kind == "delay":
             return f"delay:{self.periods}"
+        if self.kind == "flood":
+            window = (f":{self.start:g}" if self.start or self.duration else "") + \
+                (f":{self.duration:g}" if self.duration else "")
+            return f"flood:0x{self.frame_id:03X}:{self.rate:g}{window}"
+        if self.kind == "spoof":
+            return f"spoof:{self.message}"
+        if self.kind == "fuzz":
+            return f"fuzz:{self.count}" + ("" if self.rate == FUZZ_RATE else f":{self.rate:g}")
         return f"{self.kind}:{self.p:g}"
 
 
@@ -59,6 +107,22 @@ def _prob(text: str, spec: str) -> float:
     if not 0.0 <= p <= 1.0:
         raise FaultError(f"{spec}: the probability must be in [0, 1], got {p}")
     return p
+
+
+def _rate(text: str, spec: str) -> float:
+    try:
+        r = float(text)
+    except ValueError:
+        raise FaultError(f"{spec}: RATE must be a number of frames per second, got {text!r}") from None
+    if not 0.0 < r <= MAX_RATE:
+        raise FaultError(f"{spec}: RATE must be in (0, {MAX_RATE:g}] frames/s, got {r:g}")
+    return r
+
+
+def _message_names() -> tuple[str, ...]:
+    from dbc.codec import load  # the database, only to check a spoof:MSG name
+
+    return tuple(m.name for m in load().messages)
 
 
 def parse_fault(spec: str) -> Fault:
@@ -92,59 +156,188 @@ def parse_fault(spec: str) -> Fault:
         if len(args) != 1 or not args[0].isdigit() or int(args[0]) < 1:
             raise FaultError(f"{spec}: delay needs a whole number of periods >= 1")
         return Fault(kind, periods=int(args[0]))
+    if kind == "flood":
+        if not 2 <= len(args) <= 4:
+            raise FaultError(f"{spec}: flood needs ID:RATE[:START[:DURATION]], e.g. flood:0x000:4000")
+        try:
+            fid = int(args[0], 0)
+        except ValueError:
+            raise FaultError(f"{spec}: ID must be an integer such as 0x000 or 16") from None
+        if not 0 <= fid <= SFF_MASK:
+            raise FaultError(f"{spec}: ID must be an 11-bit identifier 0x000..0x7FF")
+        try:
+            start = float(args[2]) if len(args) > 2 else 0.0
+            dur = float(args[3]) if len(args) > 3 else 0.0
+        except ValueError:
+            raise FaultError(f"{spec}: START and DURATION must be numbers (s)") from None
+        if start < 0 or (len(args) > 3 and dur <= 0):
+            raise FaultError(f"{spec}: START must be >= 0 and DURATION > 0")
+        return Fault(kind, frame_id=fid, rate=_rate(args[1], spec), start=start, duration=dur)
+    if kind == "spoof":
+        names = _message_names()
+        if len(args) != 1 or args[0] not in names:
+            raise FaultError(f"{spec}: spoof needs MSG, one of {', '.join(names)}")
+        return Fault(kind, message=args[0])
+    if kind == "fuzz":
+        if len(args) not in (1, 2) or not args[0].isdigit() or int(args[0]) < 1:
+            raise FaultError(f"{spec}: fuzz needs N[:RATE] with N a whole number of frames >= 1")
+        return Fault(kind, count=int(args[0]), rate=_rate(args[1], spec) if len(args) == 2 else FUZZ_RATE)
     if len(args) != 1:
         raise FaultError(f"{spec}: {kind} needs one probability, e.g. {kind}:0.05")
     return Fault(kind, p=_prob(args[0], spec))
 
 
+def bus_faults(faults) -> tuple[Fault, ...]:
+    """The faults that act on frames (all but kill)."""
+    return tuple(f for f in faults if f.kind != "kill")
+
+
+def _per_period(k: int, rate: float, period: float) -> int:
+    """Frames of a RATE-per-second source in period k (whole frames, no drift)."""
+    return int((k + 1) * rate * period) - int(k * rate * period)
+
+
+class ThirdNode:
+    """The frames of the babbling, spoofing and fuzzing nodes, period by period.
+
+    `codec` is a dbc.codec.Codec of the node's own (its own alive counters);
+    frames(k) must be called for k = 0, 1, 2, ... in order."""
+
+    def __init__(self, faults, seed: int, codec, period: float, bitrate: int = DEFAULT_BITRATE) -> None:
+        self.faults = tuple(f for f in faults if f.kind in THIRD_NODE_KINDS)
+        self.codec = codec
+        self.period = period
+        self.capacity_bits = int(bitrate * period)
+        self.rng = random.Random(f"{seed}:THIRD")
+        self.fuzz_sent = 0
+        self.sent = 0
+        self.known_ids = sorted(m.frame_id for m in codec.db.messages)
+        self.spoofed = []
+        self.counter_offsets: dict[str, int] = {}
+        for f in self.faults:
+            if f.kind == "spoof":
+                m = codec.by_name[f.message]
+                every = max(1, round((m.cycle_time or 0) / 1000.0 / period))
+                self.spoofed.append((m.name, every, {s.name: 0 for s in m.signals}))
+                offset = self.rng.randrange(COUNTER_MODULO)  # its own counter, not the sender's
+                codec.sender.counters[m.frame_id] = offset - 1
+                self.counter_offsets[m.name] = offset
+
+    def frames(self, k: int) -> list:
+        """[(can_id, payload), ...] the third node sends at the start of period k."""
+        out = []
+        for f in self.faults:
+            if f.kind == "flood":
+                t = k * self.period
+                if t < f.start - 1e-12 or (f.duration and t >= f.start + f.duration - 1e-12):
+                    continue
+                n = _per_period(k, f.rate, self.period)
+                n = min(n, self.capacity_bits // frame_bits(len(FLOOD_PAYLOAD)))  # the wire's limit
+                out += [(f.frame_id, FLOOD_PAYLOAD)] * n
+            elif f.kind == "fuzz":
+                n = min(_per_period(k, f.rate, self.period), f.count - self.fuzz_sent)
+                out += [self._fuzz_frame() for _ in range(max(0, n))]
+                self.fuzz_sent += max(0, n)
+        for name, every, zeros in self.spoofed:
+            if k % every == 0:
+                out.append(self.codec.encode(name, zeros, scaling=False))
+        self.sent += len(out)
+        return out
+
+    def _fuzz_frame(self) -> tuple[int, bytes]:
+        r = self.rng
+        x = r.random()
+        if x < 0.25:
+            can_id = r.choice(self.known_ids)
+        elif x < 0.625:
+            can_id = r.randrange(SFF_MASK + 1)
+        else:
+            can_id = r.randrange(1 << 29) | EFF_FLAG
+        if r.random() < 1 / 32:
+            return can_id | RTR_FLAG, b""
+        return can_id, r.randbytes(r.randrange(9))
+
+    @property
+    def competing(self) -> bool:
+        """True if the node takes part in the bus-capacity model (a flood)."""
+        return any(f.kind == "flood" for f in self.faults)
+
+
 class FaultInjector:
     """Applies the faults to each node's frames, period by period."""
 
-    def __init__(self, faults: tuple[Fault, ...], seed: int = 0) -> None:
-        self.faults = faults
-        self.rng = random.Random(seed)
+    def __init__(self, faults: tuple[Fault, ...], seed: int = 0, bitrate: int = DEFAULT_BITRATE,
+                 period: float = 0.005) -> None:
+        self.faults = bus_faults(faults)
+        self.rngs = {n: random.Random(f"{seed}:{n}") for n in NODES}
+        self.capacity_bits = int(bitrate * period)
         self.last: dict[int, bytes] = {}
         self.held: dict[str, tuple[int, bytes] | None] = {n: None for n in NODES}
         self.delayed: dict[str, list[list]] = {n: [] for n in NODES}
-        self.counts = {f.kind: 0 for f in faults}
+        self.sent_last: dict[str, list] = {n: [] for n in NODES}
+        self.flood = any(f.kind == "flood" for f in self.faults)
+        self.counts = {f.kind: 0 for f in self.faults if f.kind not in THIRD_NODE_KINDS}
+        if self.flood:
+            self.counts["starved"] = 0
 
-    def _hit(self, p: float) -> bool:
-        return p > 0.0 and self.rng.random() < p
+    def _hit(self, rng, p: float) -> bool:
+        return p > 0.0 and rng.random() < p
 
-    def transfer(self, frames: list, sender: str, t: float) -> list:
-        """The frames of `sender` in this period as the receivers get them."""
+    def _starved(self, frames: list, sender: str, wire: list) -> list:
+        """The frames that do not fit in the period behind the babbling node (flood)."""
+        flood = [(cid, frame_bits(len(d))) for cid, d in wire if not cid & (EFF_FLAG | RTR_FLAG)]
+        other = self.sent_last[NODES[1 - NODES.index(sender)]]
+        scheduled = [(cid, frame_bits(len(d))) for cid, d in frames + other]
+        lost = set()
+        for i, (fid, data) in enumerate(frames):
+            ahead = sum(b for cid, b in flood if cid < fid) + sum(b for cid, b in scheduled if cid < fid)
+            if ahead + frame_bits(len(data)) > self.capacity_bits:
+                lost.add(i)
+        return [i in lost for i in range(len(frames))]
+
+    def transfer(self, frames: list, sender: str, t: float, wire: list = ()) -> list:
+        """The frames of `sender` in this period as the receivers get them; `wire` is what
+        the third node sent in the period (for the bus-capacity model of flood)."""
+        rng = self.rngs[sender]
+        frames = list(frames)
+        starved = self._starved(frames, sender, list(wire)) if self.flood else [False] * len(frames)
+        self.sent_last[sender] = frames
         out: list = []
-        for fid, data in frames:
+        reorder = next((f.p for f in self.faults if f.kind == "reorder"), None)
+        for (fid, data), lost in zip(frames, starved):
+            if lost:
+                self.counts["starved"] += 1
+                continue
             deliver = [(fid, bytes(data))]
             for f in self.faults:
                 if not deliver:
                     break
-                if f.kind == "drop" and self._hit(f.p):
+                if f.kind == "drop" and self._hit(rng, f.p):
                     deliver = []
                 elif f.kind == "burst" and f.node == sender and f.start <= t < f.start + f.duration:
                     deliver = []
-                elif f.kind == "dup" and self._hit(f.p):
+                elif f.kind == "dup" and self._hit(rng, f.p):
                     deliver = deliver + deliver[-1:]
-                elif f.kind == "corrupt" and self._hit(f.p) and deliver[0][1]:
+                elif f.kind == "corrupt" and self._hit(rng, f.p) and deliver[0][1]:
                     fi, d = deliver[0]
-                    bit = self.rng.randrange(8 * len(d))
+                    bit = rng.randrange(8 * len(d))
                     b = bytearray(d)
                     b[bit // 8] ^= 1 << (bit % 8)
                     deliver[0] = (fi, bytes(b))
-                elif f.kind == "stale" and self._hit(f.p) and fid in self.last:
+                elif f.kind == "stale" and self._hit(rng, f.p) and fid in self.last:
                     deliver = [(fid, self.last[fid])]
                 else:
                     continue
                 self.counts[f.kind] += 1
             self.last[fid] = bytes(data)
             for item in deliver:
-                if any(f.kind == "reorder" for f in self.faults):
+                if reorder is not None:
                     held = self.held[sender]
                     if held is not None:
                         out += [item, held]
                         self.held[sender] = None
                         continue
-                    if self._hit(next(f.p for f in self.faults if f.kind == "reorder")):
+                    if self._hit(rng, reorder):
                         self.held[sender] = item
                         self.counts["reorder"] += 1
                         continue

@@ -1,6 +1,11 @@
 """`python -m ecu`: the ECU node on a python-can bus (one OS process).
 
-Lockstep: a cycle runs when WHEEL_SPEEDS arrives. Realtime: a cycle runs on
+Lockstep: a cycle runs when WHEEL_SPEEDS arrives. With --fault (bus faults,
+dbc/faults.py) the frames of each plant period are collected up to the
+plant's WHEEL_SPEEDS, the third node's frames (the first ones of the period;
+their number follows from the same seed) are kept apart, the injector acts
+on the plant's frames, and the cycle runs on the ECU's period clock, exactly
+as in `abs-sim simulate --fault`. Realtime: a cycle runs on
 the ECU's own schedule every period (time.monotonic), from the arrival of
 the plant's first WHEEL_SPEEDS, on the latest valid inputs; a cycle that starts more than one period late counts as a deadline
 miss, and the start jitter is measured. Stops on SIGTERM; --stats writes
@@ -16,9 +21,13 @@ from dataclasses import replace
 
 import can
 
+from dbc.bus import BusError, add_bus_arguments, can_id, close_bus, open_bus, stop_flag, write_report
+from dbc.codec import Codec
+from dbc.faults import THIRD_NODE_KINDS, FaultError, FaultInjector, ThirdNode, bus_faults, parse_fault
 from ecu.floatref.calibration import DEFAULT_CALIBRATION
 from ecu.node import ECU_KINDS, TRIGGER, EcuNode
-from dbc.bus import BusError, add_bus_arguments, close_bus, open_bus, stop_flag, write_report
+
+ACCEPTED = ("OK", "OKSOMELOST")
 
 
 def parse(argv):
@@ -30,22 +39,58 @@ def parse(argv):
     p.add_argument("--period", type=float, default=DEFAULT_CALIBRATION.period)
     p.add_argument("--stats", help="write counts and timing (JSON) here on exit")
     p.add_argument("--ready", help="touch this file once the bus is open")
+    p.add_argument("--fault", action="append", default=[], metavar="KIND[:ARGS]",
+                   help="bus fault on the frames this node receives (lockstep only; dbc/faults.py)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the fault injector")
     return p.parse_args(argv)
 
 
-def run(args, bus, node: EcuNode, stop) -> dict:
+def lockstep_with_faults(args, bus, node: EcuNode, stop, faults, transmit) -> dict:
+    """The lockstep loop with the fault injector in front of the node's receive validation."""
+    inj = FaultInjector(faults, args.seed, period=args.period)
+    third = (ThirdNode(faults, args.seed, Codec(node.codec.db), args.period)
+             if any(f.kind in THIRD_NODE_KINDS for f in faults) else None)
+    trigger = node.codec.by_name[TRIGGER].frame_id
+    k, accepted, period_frames = 0, 0, []
+    wire = third.frames(0) if third is not None else []
+    while not stop["now"]:
+        msg = bus.recv(timeout=0.05)
+        if msg is None:
+            continue
+        period_frames.append((can_id(msg), bytes(msg.data)))
+        if len(period_frames) <= len(wire) or period_frames[-1][0] != trigger:
+            continue
+        t = k * args.period  # the ECU's period clock
+        for fid, data in period_frames[:len(wire)]:
+            accepted += node.feed(fid, data, t) in ACCEPTED
+        for fid, data in inj.transfer(period_frames[len(wire):], "PLANT", t, wire):
+            node.feed(fid, data, t)
+        transmit(node.cycle(t))
+        k += 1
+        period_frames = []
+        wire = third.frames(k) if third is not None else []
+    return {"faults_applied": inj.counts, "third_node_accepted": accepted}
+
+
+def run(args, bus, node: EcuNode, stop, sent: dict) -> dict:
+    """The node's loop until SIGTERM; its report. `sent` counts the frames sent, per id."""
     late: list[float] = []
     send = bus.send
 
     def transmit(frames):
         for fid, data in frames:
             send(can.Message(arbitration_id=fid, data=data, is_extended_id=False))
+            sent[str(fid)] = sent.get(str(fid), 0) + 1
 
-    if args.mode == "lockstep":
+    extra = {}
+    faults = bus_faults(args.fault)
+    if args.mode == "lockstep" and faults:
+        extra = lockstep_with_faults(args, bus, node, stop, faults, transmit)
+    elif args.mode == "lockstep":
         while not stop["now"]:
             msg = bus.recv(timeout=0.05)
             if msg is not None:
-                transmit(node.receive(msg.arbitration_id, bytes(msg.data)))
+                transmit(node.receive(can_id(msg), bytes(msg.data)))
     else:
         # The schedule starts when the plant's first trigger frame (sent last in its period)
         # arrives: a cycle before it would see every input invalid, and FAILSAFE latches
@@ -55,8 +100,8 @@ def run(args, bus, node: EcuNode, stop) -> dict:
         while start is None and not stop["now"]:
             msg = bus.recv(timeout=0.05)
             if msg is not None:
-                node.receive(msg.arbitration_id, bytes(msg.data), now=0.0, lockstep=False)
-                if msg.arbitration_id == trigger_id:
+                node.receive(can_id(msg), bytes(msg.data), now=0.0, lockstep=False)
+                if can_id(msg) == trigger_id:
                     start = time.monotonic()
         k = 0
         while not stop["now"]:
@@ -65,7 +110,7 @@ def run(args, bus, node: EcuNode, stop) -> dict:
                 msg = bus.recv(timeout=max(0.0, due - time.monotonic()))
                 if msg is None:
                     break
-                node.receive(msg.arbitration_id, bytes(msg.data), now=time.monotonic() - start,
+                node.receive(can_id(msg), bytes(msg.data), now=time.monotonic() - start,
                              lockstep=False)
             now = time.monotonic()
             lateness = now - due
@@ -74,7 +119,8 @@ def run(args, bus, node: EcuNode, stop) -> dict:
                 node.deadline_misses += 1
             transmit(node.cycle(now - start))
             k += 1
-    stats = {"cycles": node.tick, "deadline_misses": node.deadline_misses, "rx_counts": node.rx.counts}
+    stats = {"cycles": node.tick, "deadline_misses": node.deadline_misses, "rx_counts": node.rx.counts,
+             "failsafe_entries": node.failsafe_entries, "sent": sent, **extra}
     if late:
         s = sorted(late)
         stats["start_jitter_ms"] = {"median": 1e3 * statistics.median(s),
@@ -85,6 +131,14 @@ def run(args, bus, node: EcuNode, stop) -> dict:
 def main(argv=None) -> int:
     args = parse(argv)
     try:
+        args.fault = tuple(parse_fault(spec) for spec in args.fault)
+    except FaultError as exc:
+        print(f"ecu: bad --fault {exc}", file=sys.stderr)
+        return 2
+    if bus_faults(args.fault) and args.mode != "lockstep":
+        print("ecu: bus faults (--fault) need --mode lockstep", file=sys.stderr)
+        return 2
+    try:
         bus = open_bus(args.interface, args.channel, args.bitrate)
     except BusError as exc:
         print(f"ecu: {exc}", file=sys.stderr)
@@ -93,13 +147,16 @@ def main(argv=None) -> int:
     if args.ready:
         open(args.ready, "w").close()
     node = EcuNode(args.ecu, replace(DEFAULT_CALIBRATION, period=args.period))
+    sent: dict[str, int] = {}
     try:
-        stats = run(args, bus, node, stop)
+        stats = run(args, bus, node, stop, sent)
     except Exception as exc:  # noqa: BLE001 - the bus has gone (hub killed)
         print(f"ecu: lost the bus ({type(exc).__name__}); stopping", file=sys.stderr)
         close_bus(bus)
         write_report(args.stats, {"cycles": node.tick, "bus_lost": True, "rx_counts": node.rx.counts,
-                                  "deadline_misses": node.deadline_misses})
+                                  "deadline_misses": node.deadline_misses,
+                                  "failsafe_entries": node.failsafe_entries,
+                                  "sent": sent})
         return 3
     close_bus(bus)
     write_report(args.stats, stats)

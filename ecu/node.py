@@ -9,7 +9,9 @@ sends it last in each period).
 
 Sends per cycle: VALVE_CMD first; every second cycle ECU_CTRL_FRONT /
 ECU_CTRL_REAR; every twentieth ECU_RX_STATS (the DBC cycle times at 5 ms);
-ECU_DIAG last, which closes the cycle.
+ECU_DIAG last, which closes the cycle. Before every input has arrived once
+(power-up) only ECU_DIAG goes out, STANDBY with the missing inputs as its
+fault reason: no valve command, so the plant's valves stay de-energised.
 """
 from __future__ import annotations
 
@@ -116,11 +118,15 @@ class EcuNode:
         ECU's own cycle count times the period, the same in simulate and on a bus."""
         if now is None:
             now = self.tick * self.period
-        status = self.rx.feed(frame_id, data, now)
+        status = self.feed(frame_id, data, now)
         slot = self.rx.slots.get(frame_id)
         if lockstep and slot is not None and slot.name == TRIGGER and status in ("OK", "OKSOMELOST"):
             return self.cycle(now)
         return []
+
+    def feed(self, frame_id: int, data: bytes, now: float) -> str:
+        """Validate one frame (dbc/rx.py) without running a cycle; the receive status."""
+        return self.rx.feed(frame_id, data, now)
 
     def ready(self) -> bool:
         """Every input has arrived once: before that the ECU has not started its cycle
@@ -130,8 +136,15 @@ class EcuNode:
     def cycle(self, now: float) -> list:
         """One ECU cycle on the latest valid inputs; returns [(frame id, payload), ...]."""
         rx = self.rx
+        enc = self.codec.encode
         if not self.ready():
-            return []
+            missing = 0
+            for name, bits in INPUTS:
+                if rx.by_name[name].last_ok is None:
+                    missing |= bits
+            return [enc("ECU_DIAG", {"Mode": fw_modes.STANDBY, "FaultReason": missing,
+                                     "DeadlineMisses": _sat8(self.deadline_misses), "Cycle": 0,
+                                     "SlipFront": 0, "SlipRear": 0}, scaling=False)]
         valid = 0
         for name, bits in INPUTS:
             if rx.valid(name, now):
@@ -143,7 +156,6 @@ class EcuNode:
         if o["mode"] == fw_modes.FAILSAFE and self.last_mode != fw_modes.FAILSAFE:
             self.failsafe_entries += 1
         self.last_mode = o["mode"]
-        enc = self.codec.encode
         frames = [
             enc("VALVE_CMD", {"DutyBuildFront": o["duty_build"][0], "DutyDumpFront": o["duty_dump"][0],
                               "DutyBuildRear": o["duty_build"][1], "DutyDumpRear": o["duty_dump"][1]},

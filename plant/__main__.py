@@ -1,7 +1,11 @@
 """`python -m plant`: the plant node on a python-can bus (one OS process).
 
 Lockstep: send the period's frames, wait for the ECU's cycle (its ECU_DIAG
-closes it), advance one period. Realtime: the same, paced by the wall clock,
+closes it), advance one period. With --fault (bus faults, dbc/faults.py) the
+plant process also transmits the third node's frames (flood, spoof, fuzz)
+ahead of its own in each period, and hears them itself; the ECU's frames of
+a cycle are collected up to its ECU_DIAG and pass the fault injector before
+the plant's receive validation, exactly as in `abs-sim simulate --fault`. Realtime: the same, paced by the wall clock,
 taking whatever valve command has arrived by the end of the period.
 At the end the run's trace and counts go to --trace (JSON) for the launcher.
 """
@@ -12,15 +16,15 @@ import os
 import sys
 import time
 
-import can
-
+from dbc.bus import BusError, add_bus_arguments, can_id, close_bus, message, open_bus, stop_flag, write_report
 from dbc.codec import Codec
+from dbc.faults import THIRD_NODE_KINDS, FaultError, FaultInjector, ThirdNode, bus_faults, parse_fault
 from plant.node import PlantNode
 from plant.scenario import ScenarioError, load_scenario
-from dbc.bus import BusError, add_bus_arguments, close_bus, open_bus, stop_flag, write_report
 
 END_OF_CYCLE = "ECU_DIAG"
 MODES = {0: "STANDBY", 1: "ACTIVE", 2: "FAILSAFE"}
+ACCEPTED = ("OK", "OKSOMELOST")
 
 
 def parse(argv):
@@ -43,12 +47,16 @@ def parse(argv):
                    "first frame (the launcher creates it once the other nodes listen)")
     p.add_argument("--progress", action="store_true",
                    help="print simulated time, speed and ECU mode to stderr as it runs")
+    p.add_argument("--fault", action="append", default=[], metavar="KIND[:ARGS]",
+                   help="bus fault on the frames this node receives, or a third node it "
+                        "transmits for (lockstep only; dbc/faults.py)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the fault injector")
     return p.parse_args(argv)
 
 
 def _send(bus, frames, sent):
     for fid, data in frames:
-        bus.send(can.Message(arbitration_id=fid, data=data, is_extended_id=False))
+        bus.send(message(fid, data))
         sent[fid] = sent.get(fid, 0) + 1
 
 
@@ -59,6 +67,11 @@ def run(args, bus) -> dict:
     node = PlantNode(load_scenario(args.scenario), args.reference, args.period, ideal=args.ideal,
                      codec=codec)
     end_id = codec.by_name[END_OF_CYCLE].frame_id
+    faults = bus_faults(args.fault)
+    inj = FaultInjector(faults, args.seed, period=args.period) if faults else None
+    third = (ThirdNode(faults, args.seed, Codec(codec.db), args.period)
+             if any(f.kind in THIRD_NODE_KINDS for f in faults) else None)
+    third_accepted = 0
     sent: dict[int, int] = {}
     n_max = int(round(args.max_time / args.period))
     missed = 0
@@ -73,9 +86,12 @@ def run(args, bus) -> dict:
         if args.time_file:
             with open(args.time_file, "w") as f:
                 f.write(f"{node.out.t:.6f}\n")
+        wire = third.frames(node.k) if third is not None else []
+        for fid, data in wire:  # the third node's frames: on the bus, and heard here too
+            third_accepted += node.receive(fid, data) in ACCEPTED
         try:
             if bus is not None:
-                _send(bus, node.outgoing(), sent)
+                _send(bus, wire + node.outgoing(), sent)
             else:
                 node.outgoing()  # no bus any more: the frames go nowhere
             if bus is not None and args.mode == "lockstep" and not args.ideal:
@@ -85,24 +101,30 @@ def run(args, bus) -> dict:
                         args.miss_timeout if misses_in_row < 10 else 0.0)
                 deadline = time.monotonic() + wait
                 missed_last = True
+                cycle = []
                 while True:
                     msg = bus.recv(timeout=max(0.0, deadline - time.monotonic()))
                     if msg is None:
                         missed += 1
                         misses_in_row += 1
                         break
-                    node.receive(msg.arbitration_id, bytes(msg.data))
-                    if msg.arbitration_id == end_id:
+                    cycle.append((can_id(msg), bytes(msg.data)))
+                    if inj is None:
+                        node.receive(*cycle[-1])
+                    if cycle[-1][0] == end_id:
                         missed_last = False
                         misses_in_row = 0
                         break
+                if inj is not None:
+                    for fid, data in inj.transfer(cycle, "ECU", node.k * args.period, wire):
+                        node.receive(fid, data)
             elif bus is not None and args.mode == "realtime":
                 t_end = start + (k + 1) * args.period
                 while True:
                     msg = bus.recv(timeout=max(0.0, t_end - time.monotonic()))
                     if msg is None:
                         break
-                    node.receive(msg.arbitration_id, bytes(msg.data))
+                    node.receive(can_id(msg), bytes(msg.data))
         except Exception as exc:  # noqa: BLE001 - the bus has gone (hub killed): brake on
             print(f"plant: lost the bus at t = {node.out.t:.3f} s ({type(exc).__name__}); "
                   "valves de-energised for the rest of the stop", file=sys.stderr)
@@ -120,11 +142,21 @@ def run(args, bus) -> dict:
     rows = node.rows + [node.final_row()]
     return {"rows": rows, "loop_wall_s": time.monotonic() - start, "stopped": node.stopped, "fallback_periods": node.fallback_periods,
             "missed_cycles": missed, "bus_lost_at": bus_lost_at, "sent": {str(k): v for k, v in sent.items()},
-            "rx_counts": node.rx.counts}
+            "rx_counts": node.rx.counts,
+            **({"faults_applied": inj.counts} if inj is not None else {}),
+            **({"third_node": {"sent": third.sent, "accepted": third_accepted}} if third else {})}
 
 
 def main(argv=None) -> int:
     args = parse(argv)
+    try:
+        args.fault = tuple(parse_fault(spec) for spec in args.fault)
+    except FaultError as exc:
+        print(f"plant: bad --fault {exc}", file=sys.stderr)
+        return 2
+    if bus_faults(args.fault) and args.mode != "lockstep":
+        print("plant: bus faults (--fault) need --mode lockstep", file=sys.stderr)
+        return 2
     try:
         load_scenario(args.scenario)
         bus = open_bus(args.interface, args.channel, args.bitrate)

@@ -81,11 +81,11 @@ class PlantNode:
             "VehicleSpeed": scaling.encode_vehicle_speed(o.v)}, scaling=False))
         return frames
 
-    def receive(self, frame_id: int, data: bytes) -> None:
-        """Feed one frame from the bus (validated; time is the simulated time)."""
+    def receive(self, frame_id: int, data: bytes) -> str:
+        """Feed one frame from the bus (validated; time is the simulated time); its status."""
         status = self.rx.feed(frame_id, data, self.out.t)
         if status not in ("OK", "OKSOMELOST"):
-            return
+            return status
         name = self.rx.slots[frame_id].name
         if name == "ECU_DIAG":
             self.mode = self.rx.raw("ECU_DIAG", "Mode")
@@ -93,6 +93,7 @@ class PlantNode:
             self.u[0] = self.rx.raw("ECU_CTRL_FRONT", "U") * 1e5
         elif name == "ECU_CTRL_REAR":
             self.u[1] = self.rx.raw("ECU_CTRL_REAR", "U") * 1e5
+        return status
 
     def valve_inputs(self) -> PlantInputs:
         """The latest valid VALVE_CMD as plant inputs, or de-energised valves."""

@@ -31,7 +31,9 @@ import can
 import pytest
 
 import dbc
+from dbc.bus import can_id
 from dbc.codec import Codec
+from dbc.frames import EFF_FLAG, RTR_FLAG
 from tools.launcher import Children, LaunchError, SystemConfig, run_system
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -560,6 +562,82 @@ def test_killed_ecu_the_plant_falls_back_and_the_car_stops(tmp_path):
         assert counts[fid] >= n, fid
 
 
-def test_run_rejects_bus_faults_with_a_message(tmp_path):
-    done = cli(["run", "--fault", "drop:0.1", "--log", str(tmp_path / "x.log")], tmp_path)
-    assert done.rc == 2 and "kill:PROC@T" in done.err and "Traceback" not in done.err
+def _logged_counts(log: Path) -> Counter:
+    """Frames per can_id (identifier and flags, dbc/frames.py) in a log."""
+    counts = Counter()
+    with can.LogReader(str(log)) as reader:
+        for msg in reader:
+            counts[str(can_id(msg))] += 1
+    return counts
+
+
+@pytest.mark.parametrize("kill", ["plant", "hub"])
+def test_log_is_flushed_and_complete_up_to_the_kill(tmp_path, kill):
+    """kill:plant@1 / kill:hub@1: the log is readable to its last line and holds every frame
+    the logger received; after a plant kill it also holds every frame the ECU sent."""
+    log = tmp_path / "kill.log"
+    done = cli(["run", "--fault", f"kill:{kill}@1", "--json", "--log", str(log)], tmp_path)
+    assert done.left == [] and "Traceback" not in done.err, done.err
+    assert re.search(rf"{kill} killed at t = 1\.\d+ s", done.err), done.err
+    work = _work_dir(tmp_path)
+    logged = _logged_counts(log)  # LogReader raises on a cut line
+    received = json.loads((work / "logger.json").read_text())
+    assert logged == Counter(received) and sum(logged.values()) > 100
+    if kill == "plant":
+        assert done.rc == 1 and "no KPIs" in done.err
+        ecu = json.loads((work / "ecu.json").read_text())
+        assert ecu["sent"] and all(logged[fid] >= n for fid, n in ecu["sent"].items()), ecu["sent"]
+    else:
+        assert "logger: lost the bus" in done.err and done.json()["stopping_distance_m"] > 100
+
+
+#: bus faults in `abs-sim run` (lockstep): each must give exactly what simulate gives
+RUN_FAULTS = [("drop:0.05", "paper"), ("corrupt:0.05", "short"), ("burst:ECU:0.3:0.1", "short"),
+              ("spoof:VALVE_CMD", "short"), ("flood:0x000:4000:0.2", "short"), ("fuzz:3000", "short")]
+
+
+@pytest.mark.parametrize("spec, scenario", RUN_FAULTS, ids=[f for f, _ in RUN_FAULTS])
+def test_bus_faults_in_run_equal_simulate(tmp_path, short_toml, spec, scenario):
+    """The injector sits in front of each receiving process's validation and the third node's
+    frames go out from the plant's connection: the two-process run reproduces simulate."""
+    scen = short_toml if scenario == "short" else scenario
+    log = tmp_path / "fault.log"
+    args = ["--scenario", scen, "--fault", spec, "--seed", "1", "--json"]
+    run = _cli_start(["run", *args, "--log", str(log)], tmp_path)
+    sim = _cli_start(["simulate", *args], tmp_path)
+    run, sim = _finish(run), _finish(sim)
+    assert run.left == [] and "Traceback" not in run.err, run.err
+    r = run.json()
+    assert r == sim.json()
+    assert r["faults"] == [spec]
+    if spec == "drop:0.05":  # issue 5: single losses bridged
+        assert r["failsafe_entries"] == 0 and r["wheel_lock_s"] == 0.0
+    if spec.startswith("flood"):  # the babbling node starves everything below it: plain braking
+        assert r["failsafe_entries"] == 1 and r["plant_fallback_periods"] > 0
+    if spec.startswith(("spoof", "flood", "fuzz")):
+        assert r["third_node"]["sent"] > 0
+        # nothing lost: every frame the plant's connection sent (its own and the third
+        # node's, extended and remote frames included) is in the log
+        plant = json.loads((_work_dir(tmp_path) / "plant.json").read_text())
+        logged = _logged_counts(log)
+        assert all(logged[fid] >= n for fid, n in plant["sent"].items())
+        if spec.startswith("fuzz"):
+            assert any(int(fid) & EFF_FLAG for fid in plant["sent"])
+            assert any(int(fid) & RTR_FLAG for fid in plant["sent"])
+
+
+def test_run_rejects_bus_faults_in_realtime_with_a_message(tmp_path):
+    done = cli(["run", "--fault", "drop:0.1", "--mode", "realtime", "--log", str(tmp_path / "x.log")],
+               tmp_path)
+    assert done.rc == 2 and "need --mode lockstep" in done.err and "Traceback" not in done.err
+    assert done.left == []
+
+
+def test_hub_elsewhere_needs_the_option_and_warns(tmp_path, short_toml):
+    """--hub-host binds the embedded hub to another address (here 127.0.0.2, still loopback),
+    with a warning; the run is the same."""
+    done = cli(["run", "--scenario", short_toml, "--hub-host", "127.0.0.2", "--json",
+                "--log", str(tmp_path / "h.log")], tmp_path)
+    assert "warning: the hub listens on 127.0.0.2" in done.err
+    sim = cli(["simulate", "--scenario", short_toml, "--json"], tmp_path)
+    assert done.json() == sim.json()

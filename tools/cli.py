@@ -78,6 +78,8 @@ def _report(trace, cfg, args) -> None:
         k["rejected_frames"] = {"ecu": trace.meta.get("ecu_rejected_frames", {}),
                                 "plant": trace.meta.get("plant_rejected_frames", {})}
         k["plant_fallback_periods"] = trace.meta.get("fallback_periods", 0)
+        if "third_node" in trace.meta:
+            k["third_node"] = trace.meta["third_node"]
     if args.plot:
         from dataclasses import replace
 
@@ -125,15 +127,25 @@ def cmd_run(args) -> int:
     if not args.log.endswith((".log", ".asc", ".blf")):
         raise UsageError(f"--log must end in .log (candump), .asc or .blf, got {args.log!r}")
     faults = _faults(args.fault)
-    if any(f.kind != "kill" for f in faults):
-        raise UsageError("abs-sim run takes only kill:PROC@T faults so far; bus faults "
-                         "(drop, burst, ...) are in abs-sim simulate --fault")
+    bus = tuple(str(f) for f in faults if f.kind != "kill")
+    if bus and args.mode != "lockstep":
+        raise UsageError("bus faults (--fault " + bus[0] + ") need --mode lockstep; "
+                         "kill:PROC@T works in both modes")
+    if bus and args.controller == "ideal":
+        raise UsageError("bus faults need an ECU on the bus; --controller ideal has none")
+    if args.hub_host != "127.0.0.1" and (args.interface or args.channel):
+        raise UsageError("--hub-host is for the embedded hub; with --interface/--channel no hub runs")
+    if args.hub_host != "127.0.0.1":
+        print(f"abs-sim: warning: the hub listens on {args.hub_host}, not loopback: it has no "
+              "authentication, anyone who reaches that address can read and send frames",
+              file=sys.stderr)
     sys_cfg = SystemConfig(scenario=args.scenario, controller=args.controller,
                            reference=args.reference, ecu=args.ecu, mode=args.mode, log=args.log,
                            interface=args.interface, channel=args.channel, bitrate=args.bitrate,
                            timeout=args.timeout, progress=sys.stderr.isatty(),
                            hub_port=args.hub_port, announce=not args.json,
-                           kills=tuple((f.node, f.start) for f in faults))
+                           kills=tuple((f.node, f.start) for f in faults if f.kind == "kill"),
+                           faults=bus, seed=args.seed, hub_host=args.hub_host)
     try:
         result = run_system(sys_cfg)
     except LaunchError as exc:
@@ -148,7 +160,17 @@ def cmd_run(args) -> int:
     if "plant" not in result:
         raise UsageError("the plant left no trace")
     cfg = RunConfig(scenario, args.controller, args.reference, args.ecu)
-    trace = trace_from_rows(result["plant"]["rows"], cfg, result["plant"]["stopped"])
+    plant, ecu = result["plant"], result.get("ecu", {})
+    trace = trace_from_rows(plant["rows"], cfg, plant["stopped"])
+    if bus:  # what the faults did, as simulate reports it
+        trace.meta.update(faults=[str(f) for f in faults], failsafe_entries=ecu.get("failsafe_entries", 0),
+                          ecu_rejected_frames=ecu.get("rx_counts", {}),
+                          plant_rejected_frames=plant.get("rx_counts", {}),
+                          fallback_periods=plant.get("fallback_periods", 0))
+        if "third_node" in plant:
+            trace.meta["third_node"] = {"sent": plant["third_node"]["sent"],
+                                        "accepted": {"ecu": ecu.get("third_node_accepted", 0),
+                                                     "plant": plant["third_node"]["accepted"]}}
     _report(trace, cfg, args)
     if not args.json:
         ecu = result.get("ecu", {})
@@ -287,7 +309,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--plot", metavar="DIR", help="write the paper-style figures to DIR")
     p.add_argument("--fault", action="append", metavar="KIND[:ARGS]",
                    help="inject a fault on the in-memory bus (repeatable): drop:P, burst:NODE:START:DUR, "
-                        "dup:P, reorder:P, corrupt:P, stale:P, delay:N (dbc/faults.py)")
+                        "dup:P, reorder:P, corrupt:P, stale:P, delay:N, flood:ID:RATE[:START[:DUR]], "
+                        "spoof:MSG, fuzz:N[:RATE] (dbc/faults.py)")
     p.add_argument("--seed", type=int, default=0, help="seed of the fault injector")
     p.set_defaults(func=cmd_simulate)
     p = sub.add_parser("run", help="the plant, the ECU and a logger as separate processes on a bus")
@@ -298,10 +321,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--channel", help="python-can channel (e.g. vcan0)")
     p.add_argument("--bitrate", type=int)
     p.add_argument("--timeout", type=float, default=600.0, help="wall-clock limit of the run, s")
-    p.add_argument("--fault", action="append", metavar="kill:PROC@T",
-                   help="kill a process (ecu, plant, hub, logger) at simulated time T (repeatable)")
+    p.add_argument("--fault", action="append", metavar="KIND[:ARGS]",
+                   help="a bus fault as in simulate, a third node (flood:ID:RATE, spoof:MSG, "
+                        "fuzz:N), or kill:PROC@T (ecu, plant, hub, logger at simulated time T); "
+                        "repeatable; bus faults need --mode lockstep (dbc/faults.py)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the fault injectors")
     p.add_argument("--hub-port", type=int, default=0,
-                   help="port of the embedded hub on 127.0.0.1 (default: a free one)")
+                   help="port of the embedded hub (default: a free one)")
+    p.add_argument("--hub-host", default="127.0.0.1",
+                   help="address the embedded hub binds (default 127.0.0.1; anything else exposes "
+                        "an unauthenticated bus: see docs/ARCHITECTURE.md)")
     p.add_argument("--json", action="store_true", help="print one JSON object of KPIs")
     p.add_argument("--plot", metavar="DIR", help="write the paper-style figures to DIR")
     p.set_defaults(func=cmd_run)

@@ -13,13 +13,14 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from dbc.codec import Codec
-from dbc.faults import FaultInjector
+from dbc.faults import THIRD_NODE_KINDS, FaultInjector, ThirdNode
 from ecu.floatref.calibration import DEFAULT_CALIBRATION, OdafncCalibration
 from ecu.node import EcuNode
 from plant.model import PlantInputs
 from plant.node import PlantNode
 from plant.scenario import Scenario
 
+ACCEPTED = ("OK", "OKSOMELOST")  # receive statuses of an accepted frame (dbc/e2e.py)
 CONTROLLERS = ("odafnc", "bang-bang", "no-abs", "ideal")
 ECUS = ("fixed", "float")
 
@@ -88,7 +89,10 @@ def run(cfg: RunConfig) -> Trace:
     ecu = None if ideal else EcuNode(ecu_kind(cfg), cal, codec=codec)
     pending = [PlantInputs((1.0, 1.0), (0.0, 0.0))] * cfg.delay_periods
     n_max = int(round(cfg.max_time / cal.period))
-    inj = FaultInjector(cfg.faults, cfg.seed) if cfg.faults else None
+    inj = FaultInjector(cfg.faults, cfg.seed, period=cal.period) if cfg.faults else None
+    third = (ThirdNode(cfg.faults, cfg.seed, Codec(codec.db), cal.period)
+             if any(f.kind in THIRD_NODE_KINDS for f in cfg.faults) else None)
+    accepted = {"ecu": 0, "plant": 0}  # third-node frames that passed a receiver's checks
     for _ in range(n_max):
         frames = plant.outgoing()
         if ecu is not None and inj is None:  # lockstep: the ECU cycles on WHEEL_SPEEDS
@@ -96,10 +100,15 @@ def run(cfg: RunConfig) -> Trace:
                 for reply in ecu.receive(fid, data):
                     plant.receive(*reply)
         elif ecu is not None:  # with faults the ECU cycles every period on its own clock
-            t = plant.out.t
-            for fid, data in inj.transfer(frames, "PLANT", t):
-                ecu.receive(fid, data, now=t, lockstep=False)
-            for reply in inj.transfer(ecu.cycle(t), "ECU", t):
+            t = plant.k * cal.period
+            wire = third.frames(plant.k) if third is not None else []  # ahead of the plant's
+            for fid, data in wire:
+                accepted["plant"] += plant.receive(fid, data) in ACCEPTED
+            for fid, data in wire:
+                accepted["ecu"] += ecu.feed(fid, data, t) in ACCEPTED
+            for fid, data in inj.transfer(frames, "PLANT", t, wire):
+                ecu.feed(fid, data, t)
+            for reply in inj.transfer(ecu.cycle(t), "ECU", t, wire):
                 plant.receive(*reply)
         if cfg.ideal_from is not None and plant.out.t >= cfg.ideal_from - 1e-12:
             plant.ideal = True
@@ -118,6 +127,8 @@ def run(cfg: RunConfig) -> Trace:
     if inj is not None:
         trace.meta["faults"] = [str(f) for f in cfg.faults]
         trace.meta["faults_applied"] = dict(inj.counts)
+    if third is not None:
+        trace.meta["third_node"] = {"sent": third.sent, "accepted": accepted}
     return trace
 
 

@@ -52,6 +52,9 @@ class SystemConfig:
     announce: bool = False  # print the hub's address (for live viewers) to stderr
     extra_plant_args: list = field(default_factory=list)
     kills: tuple = ()  # (process name, simulated time s): SIGKILL it then (--fault kill:PROC@T)
+    faults: tuple = ()  # bus fault specs (dbc/faults.py), given to the ECU and the plant
+    seed: int = 0  # of the fault injectors
+    hub_host: str = "127.0.0.1"  # the embedded hub's address: loopback unless asked otherwise
 
 
 class Children:
@@ -124,6 +127,15 @@ def _hub_port(proc: subprocess.Popen) -> int:
     return int(line.split()[1])
 
 
+def _connect_host(host: str) -> str:
+    """The address the nodes connect to for a hub bound to `host` (a wildcard: loopback)."""
+    if host in ("0.0.0.0", ""):
+        return "127.0.0.1"
+    if host == "::":
+        return "[::1]"
+    return f"[{host}]" if ":" in host else host
+
+
 def _interrupt(signum, frame):
     raise KeyboardInterrupt(signal.Signals(signum).name)
 
@@ -147,32 +159,36 @@ def run_system(cfg: SystemConfig, children: Children | None = None) -> dict:
     previous = _set_handlers({signal.SIGTERM: _interrupt, signal.SIGHUP: _interrupt})
     try:
         if cfg.interface is None and cfg.channel is None:
-            hub = children.start("hub", ["tools.hub", "--host", "127.0.0.1",
+            hub = children.start("hub", ["tools.hub", "--host", cfg.hub_host,
                                          "--port", str(cfg.hub_port)],
                                  stdout=subprocess.PIPE, text=True)
             port = _hub_port(hub)
+            url = f"ws://{_connect_host(cfg.hub_host)}:{port}/"
             if cfg.announce:
-                print(f"hub: ws://127.0.0.1:{port}/  (live view: python -m can.viewer -i remote "
-                      f"-c ws://127.0.0.1:{port}/ ; trace page: http://127.0.0.1:{port}/)",
-                      file=sys.stderr, flush=True)
-            bus_args = ["--interface", "remote", "--channel", f"ws://127.0.0.1:{port}/"]
+                print(f"hub: {url}  (live view: python -m can.viewer -i remote "
+                      f"-c {url} ; trace page: http{url[2:]})", file=sys.stderr, flush=True)
+            bus_args = ["--interface", "remote", "--channel", url]
             result["hub_port"] = port
         else:
             bus_args = [a for k, v in (("--interface", cfg.interface), ("--channel", cfg.channel))
                         if v is not None for a in (k, v)]
         if cfg.bitrate is not None:
             bus_args += ["--bitrate", str(cfg.bitrate)]
+        fault_args = [a for spec in cfg.faults for a in ("--fault", spec)]
+        if cfg.faults:
+            fault_args += ["--seed", str(cfg.seed)]
         logger = children.start("logger", ["tools.logger", *bus_args, "--log", cfg.log,
                                            "--stats", str(work / "logger.json"),
                                            "--ready", str(work / "logger.ready")])
         ideal = cfg.controller == "ideal"
         if not ideal:  # the ECU starts while the logger opens its bus
             kind = cfg.ecu if cfg.controller == "odafnc" else cfg.controller
-            ecu = children.start("ecu", ["ecu", *bus_args, "--ecu", kind, "--mode", cfg.mode,
+            ecu = children.start("ecu", ["ecu", *bus_args, *fault_args, "--ecu", kind,
+                                         "--mode", cfg.mode,
                                          "--stats", str(work / "ecu.json"),
                                          "--ready", str(work / "ecu.ready")])
         # the plant starts too (its imports overlap), but sends only once the others listen
-        plant_args = ["plant", *bus_args, "--scenario", cfg.scenario, "--reference", cfg.reference,
+        plant_args = ["plant", *bus_args, *fault_args, "--scenario", cfg.scenario, "--reference", cfg.reference,
                       "--mode", cfg.mode, "--trace", str(work / "plant.json"),
                       "--start-file", str(work / "go"), *cfg.extra_plant_args]
         if cfg.kills:

@@ -2,7 +2,8 @@
 
 The format follows the suffix (python-can's can.Logger): .log candump
 (default), .asc, .blf, ... Stops on SIGTERM, flushing the file; --stats
-writes the number of frames logged per identifier (JSON).
+writes the number of frames logged per can_id (identifier and flags,
+dbc/frames.py; JSON).
 """
 from __future__ import annotations
 
@@ -11,7 +12,7 @@ import sys
 
 import can
 
-from dbc.bus import BusError, add_bus_arguments, close_bus, open_bus, stop_flag, write_report
+from dbc.bus import BusError, add_bus_arguments, can_id, close_bus, open_bus, stop_flag, write_report
 
 
 def main(argv=None) -> int:
@@ -37,12 +38,12 @@ def main(argv=None) -> int:
             msg = bus.recv(timeout=0.05)
             if msg is not None:
                 writer.on_message_received(msg)
-                key = str(msg.arbitration_id)
+                key = str(can_id(msg))
                 counts[key] = counts.get(key, 0) + 1
         # drain what is still queued after the stop request
         while (msg := bus.recv(timeout=0.05)) is not None:
             writer.on_message_received(msg)
-            counts[str(msg.arbitration_id)] = counts.get(str(msg.arbitration_id), 0) + 1
+            counts[str(can_id(msg))] = counts.get(str(can_id(msg)), 0) + 1
     except Exception as exc:  # noqa: BLE001 - the bus has gone (hub killed): keep what we have
         print(f"logger: lost the bus ({type(exc).__name__}); the log is complete up to here",
               file=sys.stderr)

@@ -54,16 +54,9 @@ from fractions import Fraction
 from numbers import Real
 from pathlib import Path
 
+from dbc.frames import frame_bits
+
 MAX_ITERATIONS = 100_000
-#: Classic CAN: at most 8 data bytes.
-MAX_DLC = 8
-
-
-def frame_bits(dlc: int, extended: bool = False) -> int:
-    """Worst-case bits of a classic frame with dlc data bytes, stuffing and interframe space included."""
-    if isinstance(dlc, bool) or not isinstance(dlc, int) or not 0 <= dlc <= MAX_DLC:
-        raise ValueError(f"dlc must be an integer 0..{MAX_DLC} (classic CAN), got {dlc!r}")
-    return (80 if extended else 55) + 10 * dlc
 
 
 def load_database(path):

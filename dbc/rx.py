@@ -101,3 +101,14 @@ class RxValidator:
         """The latest accepted raw value of a signal."""
         slot = self.by_name[name]
         return slot.raw[slot.index[signal]]
+
+
+#: receive statuses of an accepted frame
+ACCEPTED = (e2e.OK, e2e.OKSOMELOST)
+
+
+def count_accepted(counts: dict, validator: RxValidator, frame_id: int, status: str) -> None:
+    """Count, by message name, a frame (of a third node) that `validator` accepted."""
+    if status in ACCEPTED:
+        name = validator.slots[frame_id].name
+        counts[name] = counts.get(name, 0) + 1

@@ -24,10 +24,9 @@ import can
 from dbc.bus import BusError, add_bus_arguments, can_id, close_bus, open_bus, stop_flag, write_report
 from dbc.codec import Codec
 from dbc.faults import THIRD_NODE_KINDS, FaultError, FaultInjector, ThirdNode, bus_faults, parse_fault
+from dbc.rx import count_accepted
 from ecu.floatref.calibration import DEFAULT_CALIBRATION
 from ecu.node import ECU_KINDS, TRIGGER, EcuNode
-
-ACCEPTED = ("OK", "OKSOMELOST")
 
 
 def parse(argv):
@@ -51,7 +50,7 @@ def lockstep_with_faults(args, bus, node: EcuNode, stop, faults, transmit) -> di
     third = (ThirdNode(faults, args.seed, Codec(node.codec.db), args.period)
              if any(f.kind in THIRD_NODE_KINDS for f in faults) else None)
     trigger = node.codec.by_name[TRIGGER].frame_id
-    k, accepted, period_frames = 0, 0, []
+    k, accepted, period_frames = 0, {}, []
     wire = third.frames(0) if third is not None else []
     while not stop["now"]:
         msg = bus.recv(timeout=0.05)
@@ -62,7 +61,7 @@ def lockstep_with_faults(args, bus, node: EcuNode, stop, faults, transmit) -> di
             continue
         t = k * args.period  # the ECU's period clock
         for fid, data in period_frames[:len(wire)]:
-            accepted += node.feed(fid, data, t) in ACCEPTED
+            count_accepted(accepted, node.rx, fid, node.feed(fid, data, t))
         for fid, data in inj.transfer(period_frames[len(wire):], "PLANT", t, wire):
             node.feed(fid, data, t)
         transmit(node.cycle(t))

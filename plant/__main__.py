@@ -19,12 +19,12 @@ import time
 from dbc.bus import BusError, add_bus_arguments, can_id, close_bus, message, open_bus, stop_flag, write_report
 from dbc.codec import Codec
 from dbc.faults import THIRD_NODE_KINDS, FaultError, FaultInjector, ThirdNode, bus_faults, parse_fault
+from dbc.rx import count_accepted
 from plant.node import PlantNode
 from plant.scenario import ScenarioError, load_scenario
 
 END_OF_CYCLE = "ECU_DIAG"
 MODES = {0: "STANDBY", 1: "ACTIVE", 2: "FAILSAFE"}
-ACCEPTED = ("OK", "OKSOMELOST")
 
 
 def parse(argv):
@@ -71,7 +71,7 @@ def run(args, bus) -> dict:
     inj = FaultInjector(faults, args.seed, period=args.period) if faults else None
     third = (ThirdNode(faults, args.seed, Codec(codec.db), args.period)
              if any(f.kind in THIRD_NODE_KINDS for f in faults) else None)
-    third_accepted = 0
+    third_accepted: dict[str, int] = {}
     sent: dict[int, int] = {}
     n_max = int(round(args.max_time / args.period))
     missed = 0
@@ -88,7 +88,7 @@ def run(args, bus) -> dict:
                 f.write(f"{node.out.t:.6f}\n")
         wire = third.frames(node.k) if third is not None else []
         for fid, data in wire:  # the third node's frames: on the bus, and heard here too
-            third_accepted += node.receive(fid, data) in ACCEPTED
+            count_accepted(third_accepted, node.rx, fid, node.receive(fid, data))
         try:
             if bus is not None:
                 _send(bus, wire + node.outgoing(), sent)

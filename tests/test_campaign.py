@@ -9,7 +9,7 @@ from tools.cli import main
 def test_quick_campaign(capsys):
     assert main(["campaign", "--quick", "--json"]) == 0
     rows = {r["fault"]: r for r in json.loads(capsys.readouterr().out)["rows"]}
-    assert list(rows)[0] == "nominal" and len(rows) == 5
+    assert list(rows)[0] == "nominal" and len(rows) == 7
     for r in rows.values():
         assert set(r) >= {"fault", "crashed", "stopping_distance_m", "wheel_lock_s",
                           "failsafe_entries", "rejected_frames"}
@@ -22,3 +22,17 @@ def test_quick_campaign(capsys):
     # the ECU's frames lost: the plant de-energises the valves itself
     assert rows["burst:ECU:2:0.1"]["plant_fallback_periods"] > 0
     assert rows["corrupt:0.01"]["rejected_frames"].get("ecu_crc", 0) > 0
+    # a babbling node on 0x000 from t = 2 s starves every scheduled frame: both nodes time
+    # out, the ECU goes FAILSAFE, the plant de-energises the valves, the car still stops
+    flood = rows["flood:0x000:4000:2"]
+    assert flood["failsafe_entries"] == 1 and flood["plant_fallback_periods"] > 0
+    assert flood["rejected_frames"]["ecu_timeout"] > 0 and flood["rejected_frames"]["ecu_unknown"] > 0
+    # 100,000 random frames: all sent, nearly all rejected by reason, no FAILSAFE, no lock;
+    # whatever passed the ECU's E2E checks by chance is counted by message
+    fuzz = rows["fuzz:100000"]
+    assert fuzz["third_node_sent"] == 100_000
+    rejected = fuzz["rejected_frames"]
+    assert rejected["ecu_unknown"] + rejected["ecu_dlc"] + rejected["ecu_crc"] > 80_000
+    assert sum(fuzz["third_node_accepted"]["ecu"].values()) <= 10
+    assert fuzz["failsafe_entries"] == 0 and fuzz["wheel_lock_s"] == 0.0
+    assert abs(fuzz["stopping_distance_m"] / rows["nominal"]["stopping_distance_m"] - 1) < 0.001

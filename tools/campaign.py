@@ -1,15 +1,16 @@
-"""`abs-sim campaign`: the fault matrix on `paper`, nominal run first (issue 5, in-memory part).
+"""`abs-sim campaign`: the fault matrix on `paper`, nominal run first (issue 5).
 
 Each row is one `abs-sim simulate --fault ...` run (firmware ECU, table
-reference, seed 1): stopping distance and its change against nominal,
-wheel-lock time above the cut-off, FAILSAFE entries of the ECU, frames
-rejected by reason at each node, and whether the run crashed (an exception
-in the run is caught, reported and counted as a crash). Process-level faults
-kill:PROC@T rows run the real processes (`abs-sim run --fault kill:...`);
-flood and spoof are not in this matrix yet.
+reference, seed 1 unless the row says "seed=N"): stopping distance and its
+change against nominal, wheel-lock time above the cut-off, FAILSAFE entries
+of the ECU, frames rejected by reason at each node, the third node's frames
+sent and accepted, and whether the run crashed (an exception in the run is
+caught, reported and counted as a crash). Rows marked "(run)" and the
+kill:PROC@T rows run the real processes (`abs-sim run --fault ...`).
 """
 from __future__ import annotations
 
+import shutil
 
 from dbc.faults import parse_fault
 from ecu.floatref.calibration import DEFAULT_CALIBRATION
@@ -20,13 +21,34 @@ from tools.kpi import trace_kpis
 MATRIX = ("drop:0.01", "drop:0.05", "drop:0.2", "burst:PLANT:2:0.01", "burst:PLANT:2:0.1",
           "burst:ECU:2:0.01", "burst:ECU:2:0.1", "dup:0.05", "reorder:0.05", "corrupt:0.01",
           "corrupt:0.05", "stale:0.05", "delay:1", "delay:2")
-QUICK = ("drop:0.05", "burst:PLANT:2:0.1", "burst:ECU:2:0.1", "corrupt:0.01")
-#: process kills: each row is a real `abs-sim run` (processes on the hub)
-KILLS = ("kill:ecu@2", "kill:hub@2", "kill:logger@2", "kill:plant@2")
+#: a third node on the bus; spoof at seeds whose counter offsets give the three outcomes
+#: (seed 0: the spoofer's frames win, 6: both streams rejected, 1: the genuine ones win)
+THIRD = ("flood:0x000:2000", "flood:0x000:4000:2", "flood:0x7FF:4000", "flood:0x110:4000:2",
+         "spoof:WHEEL_SPEEDS seed=0", "spoof:WHEEL_SPEEDS seed=6", "spoof:WHEEL_SPEEDS seed=1",
+         "spoof:VALVE_CMD seed=0", "spoof:VALVE_CMD seed=6", "spoof:VALVE_CMD seed=1",
+         "spoof:REFERENCE_SLIP seed=0", "spoof:BRAKE_DEMAND seed=0", "fuzz:100000")
+QUICK = ("drop:0.05", "burst:PLANT:2:0.1", "burst:ECU:2:0.1", "corrupt:0.01", "flood:0x000:4000:2",
+         "fuzz:100000")
+#: real processes on the hub: bus faults in `abs-sim run`, and process kills
+PROCESS = ("drop:0.05 (run)", "fuzz:20000 (run)", "kill:ecu@2", "kill:hub@2", "kill:logger@2",
+           "kill:plant@2")
+FULL = MATRIX + THIRD + PROCESS
 
 
-def process_row(fault: str, scenario: str = "paper") -> dict:
-    """One `abs-sim run` with a process killed at a simulated time."""
+def _split(entry: str) -> tuple[str, int, bool]:
+    """'spoof:VALVE_CMD seed=0' -> (fault, seed, as processes?)."""
+    words = entry.split()
+    seed = next((int(w[5:]) for w in words if w.startswith("seed=")), 1)
+    return words[0], seed, "(run)" in words or words[0].startswith("kill:")
+
+
+def _third(meta: dict) -> dict:
+    t = meta.get("third_node")
+    return {} if t is None else {"third_node_sent": t["sent"], "third_node_accepted": t["accepted"]}
+
+
+def process_row(fault: str, scenario: str = "paper", seed: int = 1, label: str | None = None) -> dict:
+    """One `abs-sim run` with a bus fault (lockstep) or a process killed at a simulated time."""
     import tempfile
     from pathlib import Path
 
@@ -34,47 +56,60 @@ def process_row(fault: str, scenario: str = "paper") -> dict:
     from tools.launcher import LaunchError, SystemConfig, run_system
 
     f = parse_fault(fault)
-    log = str(Path(tempfile.mkdtemp(prefix="abs-campaign-")) / "run.log")
+    label = label or fault
+    work = Path(tempfile.mkdtemp(prefix="abs-campaign-"))
+    kills = ((f.node, f.start),) if f.kind == "kill" else ()
     try:
-        result = run_system(SystemConfig(scenario=scenario, log=log, kills=((f.node, f.start),)))
+        result = run_system(SystemConfig(scenario=scenario, log=str(work / "run.log"), kills=kills,
+                                         faults=() if kills else (fault,), seed=seed))
     except LaunchError as exc:
-        return {"fault": fault, "crashed": True, "error": str(exc), "stopping_distance_m": None,
+        return {"fault": label, "crashed": True, "error": str(exc), "stopping_distance_m": None,
                 "wheel_lock_s": None, "failsafe_entries": None, "rejected_frames": {}}
-    base = {"fault": fault, "crashed": False, "exit_status": result["exit_status"],
-            "failsafe_entries": None, "rejected_frames": {}}
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
+    ecu = result.get("ecu", {})
+    base = {"fault": label, "crashed": False, "exit_status": result["exit_status"],
+            "failsafe_entries": ecu.get("failsafe_entries"), "rejected_frames": {}}
     if "plant" not in result:  # the plant itself was killed: no stop to measure
         return {**base, "stopping_distance_m": None, "wheel_lock_s": None,
                 "note": "plant killed: no trace; the log holds the run up to the kill"}
     plant = result["plant"]
     trace = trace_from_rows(plant["rows"], RunConfig(load_scenario(scenario)), plant["stopped"])
     k = trace_kpis(trace, DEFAULT_CALIBRATION.cutoff_speed)
-    rejected = {f"plant_{r}": n for r, n in plant.get("rx_counts", {}).items() if n}
+    rejected = {f"ecu_{r}": n for r, n in ecu.get("rx_counts", {}).items() if n}
+    rejected.update({f"plant_{r}": n for r, n in plant.get("rx_counts", {}).items() if n})
+    third = {}
+    if "third_node" in plant:
+        third = {"third_node_sent": plant["third_node"]["sent"],
+                 "third_node_accepted": {"ecu": ecu.get("third_node_accepted", {}),
+                                         "plant": plant["third_node"]["accepted"]}}
     return {**base, "stopping_distance_m": k["stopping_distance_m"], "wheel_lock_s": k["wheel_lock_s"],
-            "rejected_frames": rejected, "plant_fallback_periods": plant["fallback_periods"]}
+            "rejected_frames": rejected, "plant_fallback_periods": plant["fallback_periods"], **third}
 
 
-def row(fault: str | None, seed: int = 1, scenario: str = "paper") -> dict:
-    """One run of the matrix."""
-    if fault and fault.startswith("kill:"):
-        return process_row(fault, scenario)
+def row(entry: str | None, scenario: str = "paper") -> dict:
+    """One run of the matrix: 'FAULT', 'FAULT seed=N' or 'FAULT (run)' (None: nominal)."""
+    fault, seed, processes = _split(entry) if entry else (None, 1, False)
+    if processes:
+        return process_row(fault, scenario, seed, label=entry)
     cfg = RunConfig(load_scenario(scenario), seed=seed,
                     faults=(parse_fault(fault),) if fault else ())
     try:
         trace = run(cfg)
     except Exception as exc:  # noqa: BLE001 - a crash is a result of the campaign
-        return {"fault": fault or "nominal", "crashed": True, "error": f"{type(exc).__name__}: {exc}",
+        return {"fault": entry or "nominal", "crashed": True, "error": f"{type(exc).__name__}: {exc}",
                 "stopping_distance_m": None, "wheel_lock_s": None, "failsafe_entries": None,
                 "rejected_frames": {}}
     k = trace_kpis(trace, DEFAULT_CALIBRATION.cutoff_speed)
     rejected = {f"ecu_{r}": n for r, n in trace.meta.get("ecu_rejected_frames", {}).items() if n}
     rejected.update({f"plant_{r}": n for r, n in trace.meta.get("plant_rejected_frames", {}).items() if n})
-    return {"fault": fault or "nominal", "crashed": False,
+    return {"fault": entry or "nominal", "crashed": False,
             "stopping_distance_m": k["stopping_distance_m"], "wheel_lock_s": k["wheel_lock_s"],
             "failsafe_entries": trace.meta.get("failsafe_entries", 0), "rejected_frames": rejected,
-            "plant_fallback_periods": trace.meta.get("fallback_periods", 0)}
+            "plant_fallback_periods": trace.meta.get("fallback_periods", 0), **_third(trace.meta)}
 
 
-def campaign(faults=MATRIX + KILLS, progress=None) -> dict:
+def campaign(faults=FULL, progress=None) -> dict:
     """The nominal run and every fault row; progress(i, n, fault) is called before each."""
     rows = []
     todo = (None, *faults)
@@ -92,13 +127,18 @@ def campaign(faults=MATRIX + KILLS, progress=None) -> dict:
 def text(result: dict) -> str:
     """The campaign as a Markdown table."""
     lines = ["| fault | stopping distance m | change | wheel lock s | FAILSAFE entries | "
-             "plant fallback periods | rejected frames | crashed |", "|---|---|---|---|---|---|---|---|"]
+             "plant fallback periods | rejected frames | third node: sent / accepted ECU, plant | "
+             "crashed |", "|---|---|---|---|---|---|---|---|---|"]
     for r in result["rows"]:
         d = "n/a" if r["stopping_distance_m"] is None else f"{r['stopping_distance_m']:.2f}"
         c = "n/a" if r.get("change_vs_nominal") is None else f"{100 * r['change_vs_nominal']:+.1f} %"
         lock = "n/a" if r["wheel_lock_s"] is None else f"{r['wheel_lock_s']:.2f}"
         rej = ", ".join(f"{k} {v}" for k, v in r["rejected_frames"].items()) or "-"
         fs = "n/a" if r["failsafe_entries"] is None else r["failsafe_entries"]
+        acc = r.get("third_node_accepted")
+        third = "-" if acc is None else \
+            f"{r['third_node_sent']} / {sum(acc['ecu'].values())}, {sum(acc['plant'].values())}"
         lines.append(f"| {r['fault']} | {d} | {c} | {lock} | {fs} | "
-                     f"{r.get('plant_fallback_periods', 'n/a')} | {rej} | {'yes' if r['crashed'] else 'no'} |")
+                     f"{r.get('plant_fallback_periods', 'n/a')} | {rej} | {third} | "
+                     f"{'yes' if r['crashed'] else 'no'} |")
     return "\n".join(lines)

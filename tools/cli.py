@@ -169,7 +169,7 @@ def cmd_run(args) -> int:
                           fallback_periods=plant.get("fallback_periods", 0))
         if "third_node" in plant:
             trace.meta["third_node"] = {"sent": plant["third_node"]["sent"],
-                                        "accepted": {"ecu": ecu.get("third_node_accepted", 0),
+                                        "accepted": {"ecu": ecu.get("third_node_accepted", {}),
                                                      "plant": plant["third_node"]["accepted"]}}
     _report(trace, cfg, args)
     if not args.json:
@@ -293,7 +293,7 @@ def cmd_campaign(args) -> int:
             bar = "#" * (20 * i // n) + "." * (20 - 20 * i // n)
             print(f"\r[{bar}] {i}/{n} {fault:<24}", end="", file=sys.stderr, flush=True)
 
-    r = campaign.campaign(campaign.QUICK if args.quick else campaign.MATRIX + campaign.KILLS, progress)
+    r = campaign.campaign(campaign.QUICK if args.quick else campaign.FULL, progress)
     if sys.stderr.isatty():
         print(file=sys.stderr)
     print(json.dumps(r) if args.json else campaign.text(r))
@@ -350,7 +350,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_bench_bus)
     p = sub.add_parser("campaign", help="the fault matrix on paper (docs/RELIABILITY.md)")
     p.add_argument("--json", action="store_true")
-    p.add_argument("--quick", action="store_true", help="a few rows only (CI)")
+    p.add_argument("--quick", action="store_true", help="six in-memory rows only (CI)")
     p.set_defaults(func=cmd_campaign)
     p = sub.add_parser("params", help="derived figures of the plant parameters and surfaces")
     p.add_argument("--json", action="store_true")

@@ -14,13 +14,13 @@ import numpy as np
 
 from dbc.codec import Codec
 from dbc.faults import THIRD_NODE_KINDS, FaultInjector, ThirdNode
+from dbc.rx import count_accepted
 from ecu.floatref.calibration import DEFAULT_CALIBRATION, OdafncCalibration
 from ecu.node import EcuNode
 from plant.model import PlantInputs
 from plant.node import PlantNode
 from plant.scenario import Scenario
 
-ACCEPTED = ("OK", "OKSOMELOST")  # receive statuses of an accepted frame (dbc/e2e.py)
 CONTROLLERS = ("odafnc", "bang-bang", "no-abs", "ideal")
 ECUS = ("fixed", "float")
 
@@ -92,7 +92,7 @@ def run(cfg: RunConfig) -> Trace:
     inj = FaultInjector(cfg.faults, cfg.seed, period=cal.period) if cfg.faults else None
     third = (ThirdNode(cfg.faults, cfg.seed, Codec(codec.db), cal.period)
              if any(f.kind in THIRD_NODE_KINDS for f in cfg.faults) else None)
-    accepted = {"ecu": 0, "plant": 0}  # third-node frames that passed a receiver's checks
+    accepted = {"ecu": {}, "plant": {}}  # third-node frames that passed a receiver's checks, by message
     for _ in range(n_max):
         frames = plant.outgoing()
         if ecu is not None and inj is None:  # lockstep: the ECU cycles on WHEEL_SPEEDS
@@ -103,9 +103,9 @@ def run(cfg: RunConfig) -> Trace:
             t = plant.k * cal.period
             wire = third.frames(plant.k) if third is not None else []  # ahead of the plant's
             for fid, data in wire:
-                accepted["plant"] += plant.receive(fid, data) in ACCEPTED
+                count_accepted(accepted["plant"], plant.rx, fid, plant.receive(fid, data))
             for fid, data in wire:
-                accepted["ecu"] += ecu.feed(fid, data, t) in ACCEPTED
+                count_accepted(accepted["ecu"], ecu.rx, fid, ecu.feed(fid, data, t))
             for fid, data in inj.transfer(frames, "PLANT", t, wire):
                 ecu.feed(fid, data, t)
             for reply in inj.transfer(ecu.cycle(t), "ECU", t, wire):

@@ -28,9 +28,10 @@ Kinds (`--fault KIND[:ARGS]`, repeatable):
                            (from START for DUR s; default from t = 0 to the end); it wins
                            arbitration against every higher identifier, and a scheduled
                            frame that no longer fits in its period is lost
-  spoof:MSG                a third node sends MSG (a DBC message) at its cycle time, well
-                           formed, E2E-protected with its own alive counter (starting at a
-                           seeded random value), every signal raw 0
+  spoof:MSG[:START[:DUR]]  a third node sends MSG (a DBC message) at its cycle time (from
+                           START for DUR s; default from t = 0 to the end), well formed,
+                           E2E-protected with its own alive counter (starting at a seeded
+                           random value), every signal raw 0
   fuzz:N[:RATE]            N random frames (any 11- or 29-bit identifier, a quarter of them on
                            the database's, DLC 0..8, random data, some remote frames) at RATE
                            frames a second (default 20000) from t = 0
@@ -88,12 +89,12 @@ class Fault:
             return f"burst:{self.node}:{self.start:g}:{self.duration:g}"
         if self.kind == "delay":
             return f"delay:{self.periods}"
+        window = (f":{self.start:g}" if self.start or self.duration else "") + \
+            (f":{self.duration:g}" if self.duration else "")
         if self.kind == "flood":
-            window = (f":{self.start:g}" if self.start or self.duration else "") + \
-                (f":{self.duration:g}" if self.duration else "")
             return f"flood:0x{self.frame_id:03X}:{self.rate:g}{window}"
         if self.kind == "spoof":
-            return f"spoof:{self.message}"
+            return f"spoof:{self.message}{window}"
         if self.kind == "fuzz":
             return f"fuzz:{self.count}" + ("" if self.rate == FUZZ_RATE else f":{self.rate:g}")
         return f"{self.kind}:{self.p:g}"
@@ -117,6 +118,23 @@ def _rate(text: str, spec: str) -> float:
     if not 0.0 < r <= MAX_RATE:
         raise FaultError(f"{spec}: RATE must be in (0, {MAX_RATE:g}] frames/s, got {r:g}")
     return r
+
+
+def _window(args: list[str], spec: str) -> tuple[float, float]:
+    """[START[:DURATION]] in s; DURATION 0: to the end of the run."""
+    try:
+        start = float(args[0]) if args else 0.0
+        dur = float(args[1]) if len(args) > 1 else 0.0
+    except ValueError:
+        raise FaultError(f"{spec}: START and DURATION must be numbers (s)") from None
+    if start < 0 or (len(args) > 1 and dur <= 0):
+        raise FaultError(f"{spec}: START must be >= 0 and DURATION > 0")
+    return start, dur
+
+
+def _active(f: Fault, t: float) -> bool:
+    """Whether a windowed third-node fault sends at time t."""
+    return f.start - 1e-12 <= t and not (f.duration and t >= f.start + f.duration - 1e-12)
 
 
 def _message_names() -> tuple[str, ...]:
@@ -165,19 +183,14 @@ def parse_fault(spec: str) -> Fault:
             raise FaultError(f"{spec}: ID must be an integer such as 0x000 or 16") from None
         if not 0 <= fid <= SFF_MASK:
             raise FaultError(f"{spec}: ID must be an 11-bit identifier 0x000..0x7FF")
-        try:
-            start = float(args[2]) if len(args) > 2 else 0.0
-            dur = float(args[3]) if len(args) > 3 else 0.0
-        except ValueError:
-            raise FaultError(f"{spec}: START and DURATION must be numbers (s)") from None
-        if start < 0 or (len(args) > 3 and dur <= 0):
-            raise FaultError(f"{spec}: START must be >= 0 and DURATION > 0")
+        start, dur = _window(args[2:], spec)
         return Fault(kind, frame_id=fid, rate=_rate(args[1], spec), start=start, duration=dur)
     if kind == "spoof":
         names = _message_names()
-        if len(args) != 1 or args[0] not in names:
-            raise FaultError(f"{spec}: spoof needs MSG, one of {', '.join(names)}")
-        return Fault(kind, message=args[0])
+        if not 1 <= len(args) <= 3 or args[0] not in names:
+            raise FaultError(f"{spec}: spoof needs MSG[:START[:DURATION]], MSG one of {', '.join(names)}")
+        start, dur = _window(args[1:], spec)
+        return Fault(kind, message=args[0], start=start, duration=dur)
     if kind == "fuzz":
         if len(args) not in (1, 2) or not args[0].isdigit() or int(args[0]) < 1:
             raise FaultError(f"{spec}: fuzz needs N[:RATE] with N a whole number of frames >= 1")
@@ -218,7 +231,7 @@ class ThirdNode:
             if f.kind == "spoof":
                 m = codec.by_name[f.message]
                 every = max(1, round((m.cycle_time or 0) / 1000.0 / period))
-                self.spoofed.append((m.name, every, {s.name: 0 for s in m.signals}))
+                self.spoofed.append((f, m.name, every, {s.name: 0 for s in m.signals}))
                 offset = self.rng.randrange(COUNTER_MODULO)  # its own counter, not the sender's
                 codec.sender.counters[m.frame_id] = offset - 1
                 self.counter_offsets[m.name] = offset
@@ -228,8 +241,7 @@ class ThirdNode:
         out = []
         for f in self.faults:
             if f.kind == "flood":
-                t = k * self.period
-                if t < f.start - 1e-12 or (f.duration and t >= f.start + f.duration - 1e-12):
+                if not _active(f, k * self.period):
                     continue
                 n = _per_period(k, f.rate, self.period)
                 n = min(n, self.capacity_bits // frame_bits(len(FLOOD_PAYLOAD)))  # the wire's limit
@@ -238,8 +250,8 @@ class ThirdNode:
                 n = min(_per_period(k, f.rate, self.period), f.count - self.fuzz_sent)
                 out += [self._fuzz_frame() for _ in range(max(0, n))]
                 self.fuzz_sent += max(0, n)
-        for name, every, zeros in self.spoofed:
-            if k % every == 0:
+        for f, name, every, zeros in self.spoofed:
+            if k % every == 0 and _active(f, k * self.period):
                 out.append(self.codec.encode(name, zeros, scaling=False))
         self.sent += len(out)
         return out

@@ -9,6 +9,15 @@ does not match, its counter repeats (REPEATED) or jumps (WRONGSEQUENCE);
 OKSOMELOST (one frame lost) is accepted. Frames of identifiers the node does
 not receive are dropped: counted as unknown if the database does not have
 them, ignored if it does (another node's frame). Time is passed in (seconds).
+
+A second sender on one identifier (a spoofer with its own alive counter)
+passes the CRC but breaks the counter sequence of the genuine stream, frame
+after frame. As in AUTOSAR's E2E state machine, a window of the last
+COUNTER_WINDOW frames that passed the CRC is kept per protected message;
+while MAX_COUNTER_ERRORS or more of them were REPEATED or WRONGSEQUENCE the
+message is invalid (counted once per episode as `suspect`), whatever its
+last value. CRC and DLC errors (noise) do not count there: they are bridged
+or time out.
 """
 from __future__ import annotations
 
@@ -17,6 +26,10 @@ from dbc.codec import FastLayout
 
 #: A message is invalid when its last good frame is older than this many periods.
 TIMEOUT_PERIODS = 6
+#: Counter-anomaly window of a protected message: frames that passed the CRC, and how many
+#: REPEATED / WRONGSEQUENCE among them make it invalid (two senders alternate: half of them).
+COUNTER_WINDOW = 20
+MAX_COUNTER_ERRORS = 8
 
 DLC, CRC, REPEATED, WRONGSEQUENCE, TIMEOUT, UNKNOWN = (
     "dlc", "crc", "repeated", "sequence", "timeout", "unknown")
@@ -24,6 +37,8 @@ DLC, CRC, REPEATED, WRONGSEQUENCE, TIMEOUT, UNKNOWN = (
 LOST = "lost"
 #: A frame of the database that this node does not receive: ignored, not counted.
 NOT_FOR_US = "not-for-us"
+#: A protected message whose counter window says a second sender is on its identifier.
+SUSPECT = "suspect"
 REASONS = (DLC, CRC, REPEATED, WRONGSEQUENCE, TIMEOUT, UNKNOWN)
 
 
@@ -40,6 +55,19 @@ class _Slot:
         self.last_ok: float | None = None
         self.timed_out = False
         self.accepted = 0
+        self.window = [False] * COUNTER_WINDOW  # counter anomaly of each of the last frames
+        self.window_pos = 0
+        self.window_errors = 0
+        self.suspect = False
+
+    def note_counter(self, anomaly: bool) -> bool:
+        """Record one CRC-valid frame in the window; True if the message just became suspect."""
+        self.window_errors += anomaly - self.window[self.window_pos]
+        self.window[self.window_pos] = anomaly
+        self.window_pos = (self.window_pos + 1) % COUNTER_WINDOW
+        was = self.suspect
+        self.suspect = self.window_errors >= MAX_COUNTER_ERRORS
+        return self.suspect and not was
 
 
 class RxValidator:
@@ -49,7 +77,7 @@ class RxValidator:
         self.slots = {m.frame_id: _Slot(m) for m in db.messages if node in m.receivers}
         self.known = {m.frame_id for m in db.messages}
         self.by_name = {s.name: s for s in self.slots.values()}
-        self.counts = dict.fromkeys(REASONS + (LOST,), 0)
+        self.counts = dict.fromkeys(REASONS + (LOST, SUSPECT), 0)
 
     def feed(self, frame_id: int, data: bytes, now: float) -> str:
         """Validate one frame: e2e.OK / OKSOMELOST if accepted, else the reason it was dropped."""
@@ -67,6 +95,8 @@ class RxValidator:
                 self.counts[CRC] += 1
                 return CRC
             status = e2e.counter_status(slot.last_counter, e2e.counter_of(data))
+            if slot.note_counter(status in (e2e.REPEATED, e2e.WRONGSEQUENCE)):
+                self.counts[SUSPECT] += 1
             if status == e2e.REPEATED:
                 self.counts[REPEATED] += 1
                 return REPEATED
@@ -87,9 +117,10 @@ class RxValidator:
         return status
 
     def valid(self, name: str, now: float) -> bool:
-        """The one verdict per input: a good frame within TIMEOUT_PERIODS periods."""
+        """The one verdict per input: a good frame within TIMEOUT_PERIODS periods, and no
+        second sender suspected on the identifier."""
         slot = self.by_name[name]
-        if slot.last_ok is None:
+        if slot.last_ok is None or slot.suspect:
             return False
         ok = now - slot.last_ok <= TIMEOUT_PERIODS * slot.period + 1e-9
         if not ok and not slot.timed_out:

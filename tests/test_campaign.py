@@ -9,7 +9,7 @@ from tools.cli import main
 def test_quick_campaign(capsys):
     assert main(["campaign", "--quick", "--json"]) == 0
     rows = {r["fault"]: r for r in json.loads(capsys.readouterr().out)["rows"]}
-    assert list(rows)[0] == "nominal" and len(rows) == 7
+    assert list(rows)[0] == "nominal" and len(rows) == 8
     for r in rows.values():
         assert set(r) >= {"fault", "crashed", "stopping_distance_m", "wheel_lock_s",
                           "failsafe_entries", "rejected_frames"}
@@ -27,6 +27,9 @@ def test_quick_campaign(capsys):
     flood = rows["flood:0x000:4000:2"]
     assert flood["failsafe_entries"] == 1 and flood["plant_fallback_periods"] > 0
     assert flood["rejected_frames"]["ecu_timeout"] > 0 and flood["rejected_frames"]["ecu_unknown"] > 0
+    # a spoofer on VALVE_CMD from t = 2 s: detected by the counter window, plain braking
+    spoof = rows["spoof:VALVE_CMD:2"]
+    assert spoof["rejected_frames"]["plant_suspect"] == 1 and spoof["plant_fallback_periods"] > 1000
     # 100,000 random frames: all sent, nearly all rejected by reason, no FAILSAFE, no lock;
     # whatever passed the ECU's E2E checks by chance is counted by message
     fuzz = rows["fuzz:100000"]

@@ -8,8 +8,10 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from dbc import rx
-from dbc.faults import FaultError, FaultInjector, parse_fault
+from dbc import e2e, rx
+from dbc.codec import Codec, data_id
+from dbc.faults import FaultError, FaultInjector, ThirdNode, parse_fault
+from dbc.frames import EFF_FLAG, RTR_FLAG
 from ecu.floatref.calibration import DEFAULT_CALIBRATION as CAL
 from plant.scenario import load_scenario
 from tools.closedloop import RunConfig, run
@@ -26,7 +28,10 @@ def faulty(*specs, seed=0):
 @pytest.mark.parametrize("spec, kind", [("drop:0.05", "drop"), ("burst:PLANT:2:0.1", "burst"),
                                         ("dup:1", "dup"), ("reorder:0", "reorder"),
                                         ("corrupt:0.5", "corrupt"), ("stale:0.01", "stale"),
-                                        ("delay:3", "delay")])
+                                        ("delay:3", "delay"), ("flood:0x000:4000", "flood"),
+                                        ("flood:0x110:2500:2", "flood"), ("flood:0x7FF:100:1:0.5", "flood"),
+                                        ("spoof:VALVE_CMD", "spoof"), ("spoof:WHEEL_SPEEDS:2:0.5", "spoof"), ("fuzz:100000", "fuzz"),
+                                        ("fuzz:10:500", "fuzz")])
 def test_parse_good_specs(spec, kind):
     f = parse_fault(spec)
     assert f.kind == kind and str(f) == spec
@@ -35,7 +40,13 @@ def test_parse_good_specs(spec, kind):
 @pytest.mark.parametrize("spec, needle", [("drip:0.1", "unknown fault kind"), ("drop", "one probability"),
                                           ("drop:x", "must be a number"), ("drop:1.5", "in [0, 1]"),
                                           ("burst:HUB:1:1", "NODE"), ("burst:ECU:1:0", "DURATION > 0"),
-                                          ("delay:0", ">= 1"), ("delay:1.5", "whole number")])
+                                          ("delay:0", ">= 1"), ("delay:1.5", "whole number"),
+                                          ("flood:0x800:10", "11-bit"), ("flood:0x100", "ID:RATE"),
+                                          ("flood:zz:10", "ID must be an integer"),
+                                          ("flood:0x100:0", "RATE must be in"),
+                                          ("flood:0x100:10:1:0", "DURATION > 0"),
+                                          ("spoof:NOPE", "MSG one of WHEEL_SPEEDS"), ("spoof:VALVE_CMD:x", "must be numbers"),
+                                          ("fuzz:0", "N[:RATE]"), ("fuzz:10:x", "RATE must be a number")])
 def test_parse_bad_specs(spec, needle):
     with pytest.raises(FaultError, match=None) as exc:
         parse_fault(spec)
@@ -104,3 +115,82 @@ def test_bad_fault_argument_exits_2_without_traceback():
     proc = subprocess.run([sys.executable, "-m", "tools.cli", "simulate", "--fault", "drop:7"],
                           capture_output=True, text=True, timeout=60)
     assert proc.returncode == 2 and "drop:7" in proc.stderr and "Traceback" not in proc.stderr
+
+
+def third(*specs, seed=0):
+    return ThirdNode(tuple(parse_fault(s) for s in specs), seed, Codec(), 0.005)
+
+
+def test_flood_sends_its_rate_within_its_window_and_no_more_than_the_wire_holds():
+    node = third("flood:0x000:1000:0.1:0.05")
+    counts = [len(node.frames(k)) for k in range(40)]
+    assert counts[:20] == [0] * 20 and counts[20:30] == [5] * 10 and counts[30:] == [0] * 10
+    assert {f for k in range(40) for f in node.frames(k)} <= {(0, bytes(8))}
+    fast = third("flood:0x000:100000")
+    assert len(fast.frames(0)) == 2500 // 135  # 18 frames of 8 bytes fill 5 ms at 500 kbit/s
+
+
+def test_spoofed_frames_are_well_formed_with_their_own_counter():
+    codec = Codec()
+    m = codec.by_name["VALVE_CMD"]
+    for seed in range(6):
+        node = third("spoof:VALVE_CMD", seed=seed)
+        frames = [f for k in range(30) for f in node.frames(k)]
+        assert len(frames) == 30 and all(fid == m.frame_id for fid, _ in frames)
+        assert all(e2e.crc_ok(data_id(m), d) and len(d) == m.length for _, d in frames)
+        counters = [e2e.counter_of(d) for _, d in frames]
+        assert counters[0] == node.counter_offsets["VALVE_CMD"]
+        assert all((b - a) % e2e.COUNTER_MODULO == 1 for a, b in zip(counters, counters[1:]))
+    # ECU_CTRL_FRONT has a 10 ms cycle: every second period
+    assert [len(third("spoof:ECU_CTRL_FRONT").frames(k)) for k in range(4)] == [1, 0, 1, 0]
+
+
+@pytest.mark.parametrize("seed", [0, 6, 1])  # counter offsets 0, 6, 14: each wins differently
+def test_a_spoofer_is_detected_whatever_its_counter_offset_and_the_plant_falls_back(seed):
+    """Profile 1 cannot tell a spoofer from the sender, but two counter streams on one
+    identifier break the sequence every frame: the counter window marks VALVE_CMD invalid
+    and the plant brakes with de-energised valves instead of taking either stream."""
+    trace, k = faulty("spoof:VALVE_CMD", seed=seed)
+    periods = len(trace.t)
+    assert trace.meta["plant_rejected_frames"]["suspect"] >= 1
+    assert trace.meta["fallback_periods"] > 0.95 * periods
+    assert 200 < k["stopping_distance_m"] < 220  # plain braking (no ABS: 204.7 m)
+
+
+def test_without_the_counter_window_the_spoofer_would_take_the_valves(monkeypatch):
+    monkeypatch.setattr(rx, "MAX_COUNTER_ERRORS", rx.COUNTER_WINDOW + 1)
+    trace, k = faulty("spoof:VALVE_CMD", seed=0)  # offset 0: the spoof wins every period
+    accepted = trace.meta["third_node"]["accepted"]["plant"]["VALVE_CMD"]
+    assert accepted == trace.meta["third_node"]["sent"]
+    assert trace.meta["fallback_periods"] == 0 and k["stopping_distance_m"] > 600  # no braking
+
+
+def test_a_spoofed_input_of_the_ecu_mid_stop_puts_it_in_failsafe():
+    trace, k = faulty("spoof:WHEEL_SPEEDS:2")
+    assert trace.meta["failsafe_entries"] == 1 and trace.meta["ecu_rejected_frames"]["suspect"] == 1
+    first = trace.t[np.flatnonzero(trace.mode == 2)[0]]
+    assert 2.0 < first <= 2.0 + (rx.MAX_COUNTER_ERRORS + 3) * CAL.period
+    short, k_short = faulty("spoof:WHEEL_SPEEDS:2:0.02")  # four frames: bridged
+    assert short.meta["failsafe_entries"] == 0 and k_short["wheel_lock_s"] == 0.0
+
+
+def test_fuzz_sends_exactly_n_frames_of_every_kind_deterministically():
+    a, b = third("fuzz:5000", seed=3), third("fuzz:5000", seed=3)
+    fa = [f for k in range(60) for f in a.frames(k)]
+    assert fa == [f for k in range(60) for f in b.frames(k)]
+    assert len(fa) == 5000 and a.fuzz_sent == 5000 == a.sent
+    assert all(len(d) <= 8 for _, d in fa)
+    assert any(cid & EFF_FLAG for cid, _ in fa) and any(cid & RTR_FLAG for cid, _ in fa)
+    assert {len(d) for cid, d in fa if not cid & RTR_FLAG} == set(range(9))
+    known = {m.frame_id for m in Codec().db.messages}
+    assert 0.2 < sum(cid in known for cid, _ in fa) / len(fa) < 0.3
+
+
+def test_a_flood_starves_only_the_frames_above_its_identifier():
+    wire = [(0x200, bytes(8))] * 18  # a full period of babbling at 0x200
+    inj = FaultInjector((parse_fault("flood:0x200:4000"),))
+    frames = [(0x100, bytes(8)), (0x120, bytes(6)), (0x300, bytes(8)), (0x400, bytes(8))]
+    assert [f[0] for f in inj.transfer(frames, "PLANT", 0.0, wire)] == [0x100, 0x120]
+    assert inj.counts["starved"] == 2
+    # half a period of babbling: the scheduled frames still fit
+    assert inj.transfer(frames, "PLANT", 0.005, wire[:9]) == frames

@@ -336,3 +336,43 @@ def test_random_payloads_of_the_right_length_are_almost_all_dropped(name):
                    for k in range(n))
     assert accepted < 0.005 * n, accepted
     assert v.counts[rx.CRC] > 0.98 * n
+
+
+class TestCounterWindow:
+    """Two senders on one identifier: the counter window (AUTOSAR E2E state machine in spirit)."""
+
+    def setup_method(self) -> None:
+        self.m = DB.get_message_by_name("WHEEL_SPEEDS")
+        self.v = rx.RxValidator(DB, "ECU")
+        self.codec = Codec()
+
+    def frame(self, counter: int) -> bytes:
+        f = bytearray(self.m.length)
+        return bytes(e2e.protect(data_id(self.m), f, counter))
+
+    def test_two_interleaved_counter_streams_make_the_message_invalid_and_it_recovers(self):
+        t, anomalies = 0.0, 0
+        for k in range(40):  # genuine counter k, spoofer k + 7: every frame breaks the sequence
+            t += 0.005
+            for c in (k, k + 7):
+                status = self.v.feed(self.m.frame_id, self.frame(c % 15), t)
+                anomalies += status in (rx.REPEATED, rx.WRONGSEQUENCE)
+            if anomalies < rx.MAX_COUNTER_ERRORS:
+                assert self.v.valid("WHEEL_SPEEDS", t)
+        assert not self.v.valid("WHEEL_SPEEDS", t) and self.v.counts[rx.SUSPECT] == 1
+        t += 0.005  # the spoofer stops; the first genuine frame resynchronises the counter
+        assert self.v.feed(self.m.frame_id, self.frame(40 % 15), t) == rx.WRONGSEQUENCE
+        for k in range(41, 41 + rx.COUNTER_WINDOW):
+            t += 0.005
+            assert self.v.feed(self.m.frame_id, self.frame(k % 15), t) == e2e.OK
+        assert self.v.valid("WHEEL_SPEEDS", t) and self.v.counts[rx.SUSPECT] == 1
+
+    def test_isolated_repeats_do_not_trip_it(self):
+        t = 0.0
+        for k in range(200):  # every third frame repeated (far more than dup:0.05)
+            t += 0.005
+            self.v.feed(self.m.frame_id, self.frame(k % 15), t)
+            if k % 3 == 0:
+                assert self.v.feed(self.m.frame_id, self.frame(k % 15), t) == rx.REPEATED
+            assert self.v.valid("WHEEL_SPEEDS", t)
+        assert self.v.counts[rx.SUSPECT] == 0 and self.v.counts[rx.REPEATED] == 67

@@ -21,14 +21,13 @@ from tools.kpi import trace_kpis
 MATRIX = ("drop:0.01", "drop:0.05", "drop:0.2", "burst:PLANT:2:0.01", "burst:PLANT:2:0.1",
           "burst:ECU:2:0.01", "burst:ECU:2:0.1", "dup:0.05", "reorder:0.05", "corrupt:0.01",
           "corrupt:0.05", "stale:0.05", "delay:1", "delay:2")
-#: a third node on the bus; spoof at seeds whose counter offsets give the three outcomes
-#: (seed 0: the spoofer's frames win, 6: both streams rejected, 1: the genuine ones win)
+#: a third node on the bus (spoof:VALVE_CMD seed=0: a counter offset of 0, the spoofed
+#: frames win every counter check from t = 0)
 THIRD = ("flood:0x000:2000", "flood:0x000:4000:2", "flood:0x7FF:4000", "flood:0x110:4000:2",
-         "spoof:WHEEL_SPEEDS seed=0", "spoof:WHEEL_SPEEDS seed=6", "spoof:WHEEL_SPEEDS seed=1",
-         "spoof:VALVE_CMD seed=0", "spoof:VALVE_CMD seed=6", "spoof:VALVE_CMD seed=1",
-         "spoof:REFERENCE_SLIP seed=0", "spoof:BRAKE_DEMAND seed=0", "fuzz:100000")
+         "spoof:WHEEL_SPEEDS:2", "spoof:REFERENCE_SLIP:2", "spoof:BRAKE_DEMAND:2", "spoof:VALVE_CMD:2",
+         "spoof:VALVE_CMD:2:0.02", "spoof:VALVE_CMD seed=0", "fuzz:100000")
 QUICK = ("drop:0.05", "burst:PLANT:2:0.1", "burst:ECU:2:0.1", "corrupt:0.01", "flood:0x000:4000:2",
-         "fuzz:100000")
+         "spoof:VALVE_CMD:2", "fuzz:100000")
 #: real processes on the hub: bus faults in `abs-sim run`, and process kills
 PROCESS = ("drop:0.05 (run)", "fuzz:20000 (run)", "kill:ecu@2", "kill:hub@2", "kill:logger@2",
            "kill:plant@2")

@@ -17,7 +17,7 @@ from __future__ import annotations
 
 from dbc import scaling
 from dbc.codec import Codec
-from dbc.rx import CRC, DLC, REPEATED, TIMEOUT, UNKNOWN, WRONGSEQUENCE, RxValidator
+from dbc.rx import CRC, DLC, REPEATED, SUSPECT, TIMEOUT, UNKNOWN, WRONGSEQUENCE, RxValidator
 from ecu.firmware import mode as fw_modes
 
 TRIGGER = "WHEEL_SPEEDS"
@@ -174,7 +174,8 @@ class EcuNode:
             frames.append(enc("ECU_RX_STATS", {
                 "DlcErrors": _sat8(c[DLC]), "CrcErrors": _sat8(c[CRC]),
                 "RepeatedErrors": _sat8(c[REPEATED]), "SequenceErrors": _sat8(c[WRONGSEQUENCE]),
-                "Timeouts": _sat8(c[TIMEOUT]), "UnknownFrames": _sat8(c[UNKNOWN])}, scaling=False))
+                "Timeouts": _sat8(c[TIMEOUT]), "UnknownFrames": _sat8(c[UNKNOWN]),
+                "SuspectEpisodes": _sat8(c[SUSPECT])}, scaling=False))
         # ECU_DIAG last: it closes the cycle (the plant waits for it in lockstep)
         frames.append(enc("ECU_DIAG", {
             "Mode": o["mode"], "FaultReason": o["fault_reason"],

@@ -289,3 +289,23 @@ def test_asc_with_a_foreign_line_is_read_with_a_warning(system_run, tmp_path):
     r = inspect_log.inspect_log(asc).report
     assert any(":41: line ignored" in w for w in r["warnings"]), r["warnings"]
     assert r["stopping_distance_m"] is not None
+
+
+def test_a_spoofed_run_shows_the_second_sender_and_the_failsafe_reason(tmp_path):
+    """`abs-sim run --fault spoof:WHEEL_SPEEDS:0.2`: the ECU's counter window trips, it goes
+    FAILSAFE with the wheel-speed inputs as the reason; inspect names the second sender and
+    shows the FAILSAFE with its reason and the ECU's SuspectEpisodes."""
+    scenario = tmp_path / "short-dry.toml"
+    scenario.write_text(SCENARIO)
+    log = tmp_path / "spoof.log"
+    r = _cli("run", "--scenario", str(scenario), "--fault", "spoof:WHEEL_SPEEDS:0.2", "--log", str(log),
+             "--json", timeout=120)
+    assert r.returncode == 0, r.stderr
+    assert json.loads(r.stdout)["failsafe_entries"] == 1
+    rep = inspect_log.inspect_log(log).report
+    ws = next(m for m in rep["messages"] if m["name"] == "WHEEL_SPEEDS")
+    assert ws["second_sender_episodes"] == 1 and ws["wrong_sequence"] + ws["repeated"] > 10
+    assert any("a second sender on 0x100" in w for w in rep["warnings"])
+    (fs,) = rep["failsafe_entries"]
+    assert set(fs["fault"]) >= {"wheel speed"}
+    assert rep["ecu_rx_stats"]["SuspectEpisodes"] == 1

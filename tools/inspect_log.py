@@ -41,7 +41,7 @@ import numpy as np
 
 from dbc import e2e
 from dbc.codec import data_id
-from dbc.rx import TIMEOUT_PERIODS
+from dbc.rx import COUNTER_WINDOW, MAX_COUNTER_ERRORS, TIMEOUT_PERIODS
 from plant.model import SLIP_SPEED_FLOOR, STOP_SPEED
 
 SUFFIXES = (".log", ".asc", ".blf")
@@ -308,6 +308,9 @@ class _Msg:
         self.lines: list = []
         self.dlc = self.crc = self.repeated = self.sequence = self.lost = 0
         self.last_counter: dict = {}
+        self.window: list[bool] = []  # counter anomalies of the last CRC-valid frames (dbc/rx.py)
+        self.suspect = False
+        self.suspect_episodes = 0
 
 
 def _stats(times: list[float], cycle: float | None) -> dict:
@@ -392,6 +395,19 @@ def analyse(log: LogData, db) -> Inspection:
                     stream = fr.channel
                     counter = e2e.counter_of(fr.data)
                     status = e2e.counter_status(s.last_counter.get(stream), counter)
+                    s.window = s.window[-(COUNTER_WINDOW - 1):] + [status in (e2e.REPEATED,
+                                                                           e2e.WRONGSEQUENCE)]
+                    suspect = sum(s.window) >= MAX_COUNTER_ERRORS
+                    if suspect and not s.suspect:
+                        s.suspect_episodes += 1
+                        where = f"{log.path}:{fr.line}" if fr.line else log.path
+                        warnings.append(
+                            f"{where}: {m.name}: the alive counter breaks its sequence in "
+                            f"{sum(s.window)} of the last {len(s.window)} frames from "
+                            f"{fr.timestamp - log.frames[0].timestamp:.3f} s of the log on: a second "
+                            f"sender on 0x{m.frame_id:03X}; its values and the periods counted from "
+                            "it are not the plant's")
+                    s.suspect = suspect
                     if status == e2e.REPEATED:
                         s.repeated += 1
                     elif status == e2e.WRONGSEQUENCE:
@@ -451,7 +467,8 @@ def analyse(log: LogData, db) -> Inspection:
         row["_sim"] = s.sim
         if data_id(m):
             row.update({"crc_errors": s.crc, "repeated": s.repeated, "wrong_sequence": s.sequence,
-                        "counter_errors": s.repeated + s.sequence, "lost": s.lost})
+                        "counter_errors": s.repeated + s.sequence, "lost": s.lost,
+                        "second_sender_episodes": s.suspect_episodes})
         messages.append(row)
     unknown_rows = [{"id": k[0], "extended": k[1], **_stats(u.times, None)}
                     for k, u in sorted(unknown.items())]
@@ -877,7 +894,7 @@ def text(ins: Inspection) -> str:
              + (f", {lg['error_frames']} error frames" if lg["error_frames"] else "")
              + (f", {lg['remote_frames']} remote frames" if lg["remote_frames"] else "") + ")", ""]
     head = (f"{'message':<15}{'id':>6}{'count':>7}{'rate Hz':>9}{'min ms':>8}{'mean ms':>8}"
-            f"{'max ms':>8}{'jitter':>8}{'crc':>5}{'rep':>5}{'seq':>5}{'lost':>5}{'tmo':>5}"
+            f"{'max ms':>8}{'jitter':>8}{'crc':>6}{'rep':>6}{'seq':>6}{'lost':>6}{'tmo':>5}"
             f"{'tmo sim':>8}{'dlc':>5}")
     lines += [head, "-" * len(head)]
     for m in r["messages"]:
@@ -887,8 +904,8 @@ def text(ins: Inspection) -> str:
             f"{m['name']:<15}{m['id']:>#6x}{m['count']:>7}{_f(m['rate_hz'], '.1f'):>9}"
             f"{_f(per.get('min'), '.3f'):>8}{_f(per.get('mean'), '.3f'):>8}"
             f"{_f(per.get('max'), '.3f'):>8}{_f(m['jitter_ms'], '.3f'):>8}"
-            f"{(m['crc_errors'] if e2 else '-'):>5}{(m['repeated'] if e2 else '-'):>5}"
-            f"{(m['wrong_sequence'] if e2 else '-'):>5}{(m['lost'] if e2 else '-'):>5}"
+            f"{(m['crc_errors'] if e2 else '-'):>6}{(m['repeated'] if e2 else '-'):>6}"
+            f"{(m['wrong_sequence'] if e2 else '-'):>6}{(m['lost'] if e2 else '-'):>6}"
             f"{_f(m['timeouts'], 'd'):>5}{_f(m['timeouts_sim'], 'd'):>8}{m['dlc_errors']:>5}")
     for u in r["unknown"]:
         per = u["period_ms"] or {}

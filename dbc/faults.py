@@ -205,6 +205,18 @@ def bus_faults(faults) -> tuple[Fault, ...]:
     return tuple(f for f in faults if f.kind != "kill")
 
 
+def node_faults(specs, mode: str) -> tuple[Fault, ...]:
+    """The --fault arguments of a node process; FaultError (one line) if one is bad or if bus
+    faults are asked for outside lockstep."""
+    try:
+        faults = tuple(parse_fault(spec) for spec in specs)
+    except FaultError as exc:
+        raise FaultError(f"bad --fault {exc}") from None
+    if bus_faults(faults) and mode != "lockstep":
+        raise FaultError("bus faults (--fault) need --mode lockstep")
+    return faults
+
+
 def _per_period(k: int, rate: float, period: float) -> int:
     """Frames of a RATE-per-second source in period k (whole frames, no drift)."""
     return int((k + 1) * rate * period) - int(k * rate * period)

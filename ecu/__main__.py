@@ -5,11 +5,12 @@ dbc/faults.py) the frames of each plant period are collected up to the
 plant's WHEEL_SPEEDS, the third node's frames (the first ones of the period;
 their number follows from the same seed) are kept apart, the injector acts
 on the plant's frames, and the cycle runs on the ECU's period clock, exactly
-as in `abs-sim simulate --fault`. Realtime: a cycle runs on
-the ECU's own schedule every period (time.monotonic), from the arrival of
-the plant's first WHEEL_SPEEDS, on the latest valid inputs; a cycle that starts more than one period late counts as a deadline
-miss, and the start jitter is measured. Stops on SIGTERM; --stats writes
-the counts and timing as JSON.
+as in `abs-sim simulate --fault`. Realtime: a cycle runs on the ECU's own
+schedule every period (time.monotonic), from the arrival of the plant's
+first WHEEL_SPEEDS, on the latest valid inputs; a cycle that starts more
+than one period late counts as a deadline miss, and the start jitter is
+measured (bus faults need lockstep). Stops on SIGTERM; --stats writes the
+counts and timing as JSON.
 """
 from __future__ import annotations
 
@@ -23,7 +24,8 @@ import can
 
 from dbc.bus import BusError, add_bus_arguments, can_id, close_bus, open_bus, stop_flag, write_report
 from dbc.codec import Codec
-from dbc.faults import THIRD_NODE_KINDS, FaultError, FaultInjector, ThirdNode, bus_faults, parse_fault
+from dbc.faults import (THIRD_NODE_KINDS, FaultError, FaultInjector, ThirdNode, bus_faults,
+                         node_faults)
 from dbc.rx import count_accepted
 from ecu.floatref.calibration import DEFAULT_CALIBRATION
 from ecu.node import ECU_KINDS, TRIGGER, EcuNode
@@ -130,12 +132,9 @@ def run(args, bus, node: EcuNode, stop, sent: dict) -> dict:
 def main(argv=None) -> int:
     args = parse(argv)
     try:
-        args.fault = tuple(parse_fault(spec) for spec in args.fault)
+        args.fault = node_faults(args.fault, args.mode)
     except FaultError as exc:
-        print(f"ecu: bad --fault {exc}", file=sys.stderr)
-        return 2
-    if bus_faults(args.fault) and args.mode != "lockstep":
-        print("ecu: bus faults (--fault) need --mode lockstep", file=sys.stderr)
+        print(f"ecu: {exc}", file=sys.stderr)
         return 2
     try:
         bus = open_bus(args.interface, args.channel, args.bitrate)

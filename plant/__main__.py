@@ -5,8 +5,9 @@ closes it), advance one period. With --fault (bus faults, dbc/faults.py) the
 plant process also transmits the third node's frames (flood, spoof, fuzz)
 ahead of its own in each period, and hears them itself; the ECU's frames of
 a cycle are collected up to its ECU_DIAG and pass the fault injector before
-the plant's receive validation, exactly as in `abs-sim simulate --fault`. Realtime: the same, paced by the wall clock,
-taking whatever valve command has arrived by the end of the period.
+the plant's receive validation, exactly as in `abs-sim simulate --fault`.
+Realtime: the same, paced by the wall clock, taking whatever valve command
+has arrived by the end of the period (bus faults need lockstep).
 At the end the run's trace and counts go to --trace (JSON) for the launcher.
 """
 from __future__ import annotations
@@ -16,9 +17,11 @@ import os
 import sys
 import time
 
-from dbc.bus import BusError, add_bus_arguments, can_id, close_bus, message, open_bus, stop_flag, write_report
+from dbc.bus import (BusError, add_bus_arguments, can_id, close_bus, message, open_bus, stop_flag,
+                     write_report)
 from dbc.codec import Codec
-from dbc.faults import THIRD_NODE_KINDS, FaultError, FaultInjector, ThirdNode, bus_faults, parse_fault
+from dbc.faults import (THIRD_NODE_KINDS, FaultError, FaultInjector, ThirdNode, bus_faults,
+                         node_faults)
 from dbc.rx import count_accepted
 from plant.node import PlantNode
 from plant.scenario import ScenarioError, load_scenario
@@ -140,7 +143,8 @@ def run(args, bus) -> dict:
     if args.progress:
         print(file=sys.stderr)
     rows = node.rows + [node.final_row()]
-    return {"rows": rows, "loop_wall_s": time.monotonic() - start, "stopped": node.stopped, "fallback_periods": node.fallback_periods,
+    return {"rows": rows, "loop_wall_s": time.monotonic() - start, "stopped": node.stopped,
+            "fallback_periods": node.fallback_periods,
             "missed_cycles": missed, "bus_lost_at": bus_lost_at, "sent": {str(k): v for k, v in sent.items()},
             "rx_counts": node.rx.counts,
             **({"faults_applied": inj.counts} if inj is not None else {}),
@@ -150,12 +154,9 @@ def run(args, bus) -> dict:
 def main(argv=None) -> int:
     args = parse(argv)
     try:
-        args.fault = tuple(parse_fault(spec) for spec in args.fault)
+        args.fault = node_faults(args.fault, args.mode)
     except FaultError as exc:
-        print(f"plant: bad --fault {exc}", file=sys.stderr)
-        return 2
-    if bus_faults(args.fault) and args.mode != "lockstep":
-        print("plant: bus faults (--fault) need --mode lockstep", file=sys.stderr)
+        print(f"plant: {exc}", file=sys.stderr)
         return 2
     try:
         load_scenario(args.scenario)

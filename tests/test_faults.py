@@ -30,7 +30,8 @@ def faulty(*specs, seed=0):
                                         ("corrupt:0.5", "corrupt"), ("stale:0.01", "stale"),
                                         ("delay:3", "delay"), ("flood:0x000:4000", "flood"),
                                         ("flood:0x110:2500:2", "flood"), ("flood:0x7FF:100:1:0.5", "flood"),
-                                        ("spoof:VALVE_CMD", "spoof"), ("spoof:WHEEL_SPEEDS:2:0.5", "spoof"), ("fuzz:100000", "fuzz"),
+                                        ("spoof:VALVE_CMD", "spoof"), ("spoof:WHEEL_SPEEDS:2:0.5", "spoof"),
+                                        ("fuzz:100000", "fuzz"),
                                         ("fuzz:10:500", "fuzz")])
 def test_parse_good_specs(spec, kind):
     f = parse_fault(spec)
@@ -45,7 +46,8 @@ def test_parse_good_specs(spec, kind):
                                           ("flood:zz:10", "ID must be an integer"),
                                           ("flood:0x100:0", "RATE must be in"),
                                           ("flood:0x100:10:1:0", "DURATION > 0"),
-                                          ("spoof:NOPE", "MSG one of WHEEL_SPEEDS"), ("spoof:VALVE_CMD:x", "must be numbers"),
+                                          ("spoof:NOPE", "MSG one of WHEEL_SPEEDS"),
+                                          ("spoof:VALVE_CMD:x", "must be numbers"),
                                           ("fuzz:0", "N[:RATE]"), ("fuzz:10:x", "RATE must be a number")])
 def test_parse_bad_specs(spec, needle):
     with pytest.raises(FaultError, match=None) as exc:
@@ -194,3 +196,14 @@ def test_a_flood_starves_only_the_frames_above_its_identifier():
     assert inj.counts["starved"] == 2
     # half a period of babbling: the scheduled frames still fit
     assert inj.transfer(frames, "PLANT", 0.005, wire[:9]) == frames
+
+
+@pytest.mark.parametrize("node, args, needle", [
+    ("ecu", ["--fault", "drop:7"], "ecu: bad --fault drop:7: the probability must be in [0, 1]"),
+    ("plant", ["--fault", "spoof:NOPE"], "plant: bad --fault spoof:NOPE: spoof needs MSG"),
+    ("plant", ["--fault", "drop:0.1", "--mode", "realtime"], "need --mode lockstep"),
+])
+def test_node_processes_reject_bad_faults_in_one_line(node, args, needle):
+    proc = subprocess.run([sys.executable, "-m", node, *args], capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 2 and needle in proc.stderr and "Traceback" not in proc.stderr
+    assert len(proc.stderr.strip().splitlines()) == 1

@@ -103,7 +103,8 @@ def test_random_frames_into_the_ecu_node_are_never_acted_upon():
         ecu = EcuNode("fixed", CAL)
         stats_id = ecu.codec.by_name["ECU_RX_STATS"].frame_id
         for k, (plant_frames, reply) in enumerate(genuine()):
-            statuses = [ecu.feed(cid, data, k * CAL.period) for cid, data in _with_junk(plant_frames, junk, k)]
+            t = k * CAL.period
+            statuses = [ecu.feed(cid, data, t) for cid, data in _with_junk(plant_frames, junk, k)]
             assert all(s in (e2e.OK, e2e.OKSOMELOST, rx.NOT_FOR_US) + rx.REASONS for s in statuses)
             got = ecu.cycle(k * CAL.period)
             # the same frames as without junk; only the rejection counts may differ

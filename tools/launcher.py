@@ -10,7 +10,9 @@ stopped with SIGTERM (SIGKILL after a grace period). A child that exits
 early, a timeout, Ctrl-C, SIGTERM or SIGHUP stops all of them: no process
 outlives the run. The children run in their own process groups, so a
 terminal's Ctrl-C reaches only the launcher, which stops them in order
-(the plant first, the hub last).
+(the plant first, the hub last). Bus faults (--fault, dbc/faults.py) go to
+the ECU and the plant with the seed; kill:PROC@T is carried out here, by
+polling the plant's simulated time every 50 ms.
 """
 from __future__ import annotations
 
@@ -188,7 +190,8 @@ def run_system(cfg: SystemConfig, children: Children | None = None) -> dict:
                                          "--stats", str(work / "ecu.json"),
                                          "--ready", str(work / "ecu.ready")])
         # the plant starts too (its imports overlap), but sends only once the others listen
-        plant_args = ["plant", *bus_args, *fault_args, "--scenario", cfg.scenario, "--reference", cfg.reference,
+        plant_args = ["plant", *bus_args, *fault_args, "--scenario", cfg.scenario,
+                      "--reference", cfg.reference,
                       "--mode", cfg.mode, "--trace", str(work / "plant.json"),
                       "--start-file", str(work / "go"), *cfg.extra_plant_args]
         if cfg.kills:

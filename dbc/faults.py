@@ -41,13 +41,15 @@ Kinds (`--fault KIND[:ARGS]`, repeatable):
 
 The bus-capacity model of flood: per period the babbling frames of higher
 priority, then the scheduled frames of higher priority of both nodes (the
-other node's from its last period), must leave room for a frame at the
-bitrate; otherwise it is lost, as a mailbox overwritten by the next period's
-value. The fuzzer is not held to the bus capacity: it tests the receivers.
+other node's most recent ones), must leave room for a frame at 500 kbit/s;
+otherwise it is lost, as a mailbox overwritten by the next period's value.
+The fuzzer is not held to the bus capacity: it tests the receivers.
 """
 from __future__ import annotations
 
+import math
 import random
+import re
 from dataclasses import dataclass
 
 from dbc.e2e import COUNTER_MODULO
@@ -83,21 +85,39 @@ class Fault:
     count: int = 0  # fuzz
 
     def __str__(self) -> str:
+        """The spec again, every number at full precision (parse_fault(str(f)) == f)."""
         if self.kind == "kill":
-            return f"kill:{self.node}@{self.start:g}"
+            return f"kill:{self.node}@{_num(self.start)}"
         if self.kind == "burst":
-            return f"burst:{self.node}:{self.start:g}:{self.duration:g}"
+            return f"burst:{self.node}:{_num(self.start)}:{_num(self.duration)}"
         if self.kind == "delay":
             return f"delay:{self.periods}"
-        window = (f":{self.start:g}" if self.start or self.duration else "") + \
-            (f":{self.duration:g}" if self.duration else "")
+        window = (f":{_num(self.start)}" if self.start or self.duration else "") + \
+            (f":{_num(self.duration)}" if self.duration else "")
         if self.kind == "flood":
-            return f"flood:0x{self.frame_id:03X}:{self.rate:g}{window}"
+            return f"flood:0x{self.frame_id:03X}:{_num(self.rate)}{window}"
         if self.kind == "spoof":
             return f"spoof:{self.message}{window}"
         if self.kind == "fuzz":
-            return f"fuzz:{self.count}" + ("" if self.rate == FUZZ_RATE else f":{self.rate:g}")
-        return f"{self.kind}:{self.p:g}"
+            return f"fuzz:{self.count}" + ("" if self.rate == FUZZ_RATE else f":{_num(self.rate)}")
+        return f"{self.kind}:{_num(self.p)}"
+
+
+def _num(x: float) -> str:
+    """The shortest text that reads back as x ('2' for 2.0, '0.3000001')."""
+    text = repr(float(x))
+    return text[:-2] if text.endswith(".0") else text
+
+
+def _seconds(text: str, spec: str, what: str) -> float:
+    """A finite time in s, or FaultError."""
+    try:
+        t = float(text)
+    except ValueError:
+        raise FaultError(f"{spec}: {what} must be a number (s)") from None
+    if not math.isfinite(t) or t < 0:
+        raise FaultError(f"{spec}: {what} must be a finite number >= 0 (s)")
+    return t
 
 
 def _prob(text: str, spec: str) -> float:
@@ -122,12 +142,9 @@ def _rate(text: str, spec: str) -> float:
 
 def _window(args: list[str], spec: str) -> tuple[float, float]:
     """[START[:DURATION]] in s; DURATION 0: to the end of the run."""
-    try:
-        start = float(args[0]) if args else 0.0
-        dur = float(args[1]) if len(args) > 1 else 0.0
-    except ValueError:
-        raise FaultError(f"{spec}: START and DURATION must be numbers (s)") from None
-    if start < 0 or (len(args) > 1 and dur <= 0):
+    start = _seconds(args[0], spec, "START") if args else 0.0
+    dur = _seconds(args[1], spec, "DURATION") if len(args) > 1 else 0.0
+    if len(args) > 1 and dur <= 0:
         raise FaultError(f"{spec}: START must be >= 0 and DURATION > 0")
     return start, dur
 
@@ -153,25 +170,16 @@ def parse_fault(spec: str) -> Fault:
         proc, at, when = rest.partition("@")
         if proc not in PROCESSES or not at:
             raise FaultError(f"{spec}: kill needs PROC@T with PROC one of {', '.join(PROCESSES)}")
-        try:
-            t = float(when)
-        except ValueError:
-            raise FaultError(f"{spec}: T must be a number (s)") from None
-        if t < 0:
-            raise FaultError(f"{spec}: T must be >= 0")
-        return Fault(kind, node=proc, start=t)
+        return Fault(kind, node=proc, start=_seconds(when, spec, "T"))
     if kind == "burst":
         if len(args) != 3 or args[0] not in NODES:
             raise FaultError(f"{spec}: burst needs NODE:START:DURATION with NODE one of {', '.join(NODES)}")
-        try:
-            start, dur = float(args[1]), float(args[2])
-        except ValueError:
-            raise FaultError(f"{spec}: START and DURATION must be numbers (s)") from None
-        if start < 0 or dur <= 0:
+        start, dur = _window(args[1:], spec)
+        if dur <= 0:
             raise FaultError(f"{spec}: START must be >= 0 and DURATION > 0")
         return Fault(kind, node=args[0], start=start, duration=dur)
     if kind == "delay":
-        if len(args) != 1 or not args[0].isdigit() or int(args[0]) < 1:
+        if len(args) != 1 or not re.fullmatch(r"[0-9]+", args[0]) or int(args[0]) < 1:
             raise FaultError(f"{spec}: delay needs a whole number of periods >= 1")
         return Fault(kind, periods=int(args[0]))
     if kind == "flood":
@@ -192,7 +200,7 @@ def parse_fault(spec: str) -> Fault:
         start, dur = _window(args[1:], spec)
         return Fault(kind, message=args[0], start=start, duration=dur)
     if kind == "fuzz":
-        if len(args) not in (1, 2) or not args[0].isdigit() or int(args[0]) < 1:
+        if len(args) not in (1, 2) or not re.fullmatch(r"[0-9]+", args[0]) or int(args[0]) < 1:
             raise FaultError(f"{spec}: fuzz needs N[:RATE] with N a whole number of frames >= 1")
         return Fault(kind, count=int(args[0]), rate=_rate(args[1], spec) if len(args) == 2 else FUZZ_RATE)
     if len(args) != 1:
@@ -298,7 +306,6 @@ class FaultInjector:
         self.last: dict[int, bytes] = {}
         self.held: dict[str, tuple[int, bytes] | None] = {n: None for n in NODES}
         self.delayed: dict[str, list[list]] = {n: [] for n in NODES}
-        self.sent_last: dict[str, list] = {n: [] for n in NODES}
         self.flood = any(f.kind == "flood" for f in self.faults)
         self.counts = {f.kind: 0 for f in self.faults if f.kind not in THIRD_NODE_KINDS}
         if self.flood:
@@ -307,10 +314,9 @@ class FaultInjector:
     def _hit(self, rng, p: float) -> bool:
         return p > 0.0 and rng.random() < p
 
-    def _starved(self, frames: list, sender: str, wire: list) -> list:
+    def _starved(self, frames: list, wire: list, other: list) -> list:
         """The frames that do not fit in the period behind the babbling node (flood)."""
         flood = [(cid, frame_bits(len(d))) for cid, d in wire if not cid & (EFF_FLAG | RTR_FLAG)]
-        other = self.sent_last[NODES[1 - NODES.index(sender)]]
         scheduled = [(cid, frame_bits(len(d))) for cid, d in frames + other]
         lost = set()
         for i, (fid, data) in enumerate(frames):
@@ -319,13 +325,15 @@ class FaultInjector:
                 lost.add(i)
         return [i in lost for i in range(len(frames))]
 
-    def transfer(self, frames: list, sender: str, t: float, wire: list = ()) -> list:
-        """The frames of `sender` in this period as the receivers get them; `wire` is what
-        the third node sent in the period (for the bus-capacity model of flood)."""
+    def transfer(self, frames: list, sender: str, t: float, wire: list = (), other: list = ()) -> list:
+        """The frames of `sender` in this period as the receivers get them. For the
+        bus-capacity model of flood: `wire` is what the third node sent in the period, `other`
+        the other node's frames sent last before these (the ECU's of the previous period for
+        the plant's frames, the plant's of this period for the ECU's); each receiving process
+        knows them, it sent them itself."""
         rng = self.rngs[sender]
         frames = list(frames)
-        starved = self._starved(frames, sender, list(wire)) if self.flood else [False] * len(frames)
-        self.sent_last[sender] = frames
+        starved = self._starved(frames, list(wire), list(other)) if self.flood else [False] * len(frames)
         out: list = []
         reorder = next((f.p for f in self.faults if f.kind == "reorder"), None)
         for (fid, data), lost in zip(frames, starved):

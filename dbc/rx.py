@@ -11,8 +11,8 @@ not receive are dropped: counted as unknown if the database does not have
 them, ignored if it does (another node's frame). Time is passed in (seconds).
 
 A second sender on one identifier (a spoofer with its own alive counter)
-passes the CRC but breaks the counter sequence of the genuine stream, frame
-after frame. As in AUTOSAR's E2E state machine, a window of the last
+passes the CRC but breaks the counter sequence in at least every second
+frame. As in AUTOSAR's E2E state machine, a window of the last
 COUNTER_WINDOW frames that passed the CRC is kept per protected message;
 while MAX_COUNTER_ERRORS or more of them were REPEATED or WRONGSEQUENCE the
 message is invalid (counted once per episode as `suspect`), whatever its

@@ -52,7 +52,7 @@ def lockstep_with_faults(args, bus, node: EcuNode, stop, faults, transmit) -> di
     third = (ThirdNode(faults, args.seed, Codec(node.codec.db), args.period)
              if any(f.kind in THIRD_NODE_KINDS for f in faults) else None)
     trigger = node.codec.by_name[TRIGGER].frame_id
-    k, accepted, period_frames = 0, {}, []
+    k, accepted, period_frames, last_sent = 0, {}, [], []
     wire = third.frames(0) if third is not None else []
     while not stop["now"]:
         msg = bus.recv(timeout=0.05)
@@ -64,9 +64,10 @@ def lockstep_with_faults(args, bus, node: EcuNode, stop, faults, transmit) -> di
         t = k * args.period  # the ECU's period clock
         for fid, data in period_frames[:len(wire)]:
             count_accepted(accepted, node.rx, fid, node.feed(fid, data, t))
-        for fid, data in inj.transfer(period_frames[len(wire):], "PLANT", t, wire):
+        for fid, data in inj.transfer(period_frames[len(wire):], "PLANT", t, wire, last_sent):
             node.feed(fid, data, t)
-        transmit(node.cycle(t))
+        last_sent = node.cycle(t)
+        transmit(last_sent)
         k += 1
         period_frames = []
         wire = third.frames(k) if third is not None else []

@@ -92,11 +92,11 @@ def run(args, bus) -> dict:
         wire = third.frames(node.k) if third is not None else []
         for fid, data in wire:  # the third node's frames: on the bus, and heard here too
             count_accepted(third_accepted, node.rx, fid, node.receive(fid, data))
+        own = node.outgoing()
         try:
             if bus is not None:
-                _send(bus, wire + node.outgoing(), sent)
-            else:
-                node.outgoing()  # no bus any more: the frames go nowhere
+                _send(bus, wire + own, sent)
+            # else: no bus any more, the frames go nowhere
             if bus is not None and args.mode == "lockstep" and not args.ideal:
                 # the ECU answers within reply_timeout; once it has missed, wait only
                 # miss_timeout, and after ten misses in a row not at all (it is gone)
@@ -119,7 +119,7 @@ def run(args, bus) -> dict:
                         misses_in_row = 0
                         break
                 if inj is not None:
-                    for fid, data in inj.transfer(cycle, "ECU", node.k * args.period, wire):
+                    for fid, data in inj.transfer(cycle, "ECU", node.k * args.period, wire, own):
                         node.receive(fid, data)
             elif bus is not None and args.mode == "realtime":
                 t_end = start + (k + 1) * args.period

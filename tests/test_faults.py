@@ -32,7 +32,8 @@ def faulty(*specs, seed=0):
                                         ("flood:0x110:2500:2", "flood"), ("flood:0x7FF:100:1:0.5", "flood"),
                                         ("spoof:VALVE_CMD", "spoof"), ("spoof:WHEEL_SPEEDS:2:0.5", "spoof"),
                                         ("fuzz:100000", "fuzz"),
-                                        ("fuzz:10:500", "fuzz")])
+                                        ("fuzz:10:500", "fuzz"), ("burst:ECU:0.3000001:0.1", "burst"),
+                                        ("drop:0.0123456789", "drop"), ("kill:ecu@2.5", "kill")])
 def test_parse_good_specs(spec, kind):
     f = parse_fault(spec)
     assert f.kind == kind and str(f) == spec
@@ -47,7 +48,10 @@ def test_parse_good_specs(spec, kind):
                                           ("flood:0x100:0", "RATE must be in"),
                                           ("flood:0x100:10:1:0", "DURATION > 0"),
                                           ("spoof:NOPE", "MSG one of WHEEL_SPEEDS"),
-                                          ("spoof:VALVE_CMD:x", "must be numbers"),
+                                          ("spoof:VALVE_CMD:x", "START must be a number"),
+                                          ("burst:ECU:nan:1", "finite"), ("kill:ecu@inf", "finite"),
+                                          ("flood:0x000:10:1:nan", "finite"), ("fuzz:\u00b2", "N[:RATE]"),
+                                          ("delay:\u00b2", "whole number"),
                                           ("fuzz:0", "N[:RATE]"), ("fuzz:10:x", "RATE must be a number")])
 def test_parse_bad_specs(spec, needle):
     with pytest.raises(FaultError, match=None) as exc:
@@ -188,6 +192,17 @@ def test_fuzz_sends_exactly_n_frames_of_every_kind_deterministically():
     assert 0.2 < sum(cid in known for cid, _ in fa) / len(fa) < 0.3
 
 
+def test_the_flood_model_counts_the_other_node_s_frames_ahead():
+    """Each receiving process passes the frames it sent itself as `other`."""
+    wire = [(0x000, bytes(8))] * 15  # 2025 of the 2500 bits of a period
+    inj = FaultInjector((parse_fault("flood:0x000:3000"),))
+    plant = [(0x100, bytes(8)), (0x120, bytes(6)), (0x130, bytes(4))]  # 135, 115, 95 bits
+    assert inj.transfer(plant, "PLANT", 0.0, wire, other=[]) == plant  # 0x130: 2370 bits, fits
+    other = [(0x110, bytes(8))]  # 135 bits more ahead of 0x120 and 0x130
+    assert inj.transfer(plant, "PLANT", 0.0, wire, other=other) == plant[:2]  # 0x130: 2505 bits
+    assert inj.counts["starved"] == 1
+
+
 def test_a_flood_starves_only_the_frames_above_its_identifier():
     wire = [(0x200, bytes(8))] * 18  # a full period of babbling at 0x200
     inj = FaultInjector((parse_fault("flood:0x200:4000"),))
@@ -207,3 +222,11 @@ def test_node_processes_reject_bad_faults_in_one_line(node, args, needle):
     proc = subprocess.run([sys.executable, "-m", node, *args], capture_output=True, text=True, timeout=60)
     assert proc.returncode == 2 and needle in proc.stderr and "Traceback" not in proc.stderr
     assert len(proc.stderr.strip().splitlines()) == 1
+
+
+@pytest.mark.parametrize("spec, needle", [("kill:ecu@1", "a process kill needs processes"),
+                                          ("fuzz:\u00b2", "N[:RATE]"), ("burst:ECU:nan:1", "finite")])
+def test_simulate_rejects_faults_it_cannot_do_in_one_line(spec, needle):
+    proc = subprocess.run([sys.executable, "-m", "tools.cli", "simulate", "--fault", spec],
+                          capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 2 and needle in proc.stderr and "Traceback" not in proc.stderr

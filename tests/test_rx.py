@@ -357,8 +357,9 @@ class TestCounterWindow:
             for c in (k, k + 7):
                 status = self.v.feed(self.m.frame_id, self.frame(c % 15), t)
                 anomalies += status in (rx.REPEATED, rx.WRONGSEQUENCE)
-            if anomalies < rx.MAX_COUNTER_ERRORS:
-                assert self.v.valid("WHEEL_SPEEDS", t)
+                # invalid exactly from the eighth anomaly on (all frames here are anomalies
+                # after the first, so the window holds them all)
+                assert self.v.valid("WHEEL_SPEEDS", t) == (anomalies < rx.MAX_COUNTER_ERRORS)
         assert not self.v.valid("WHEEL_SPEEDS", t) and self.v.counts[rx.SUSPECT] == 1
         t += 0.005  # the spoofer stops; the first genuine frame resynchronises the counter
         assert self.v.feed(self.m.frame_id, self.frame(40 % 15), t) == rx.WRONGSEQUENCE

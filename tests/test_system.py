@@ -592,8 +592,9 @@ def test_log_is_flushed_and_complete_up_to_the_kill(tmp_path, kill):
 
 
 #: bus faults in `abs-sim run` (lockstep): each must give exactly what simulate gives
-RUN_FAULTS = [("drop:0.05", "paper"), ("corrupt:0.05", "short"), ("burst:ECU:0.3:0.1", "short"),
-              ("spoof:VALVE_CMD", "short"), ("flood:0x000:4000:0.2", "short"), ("fuzz:3000", "short")]
+RUN_FAULTS = [("drop:0.05", "paper"), ("corrupt:0.05", "short"), ("burst:ECU:0.3000001:0.1", "short"),
+              ("spoof:VALVE_CMD", "short"), ("flood:0x000:4000:0.2", "short"),
+              ("flood:0x000:3100", "short"), ("fuzz:3000", "short")]
 
 
 @pytest.mark.parametrize("spec, scenario", RUN_FAULTS, ids=[f for f, _ in RUN_FAULTS])
@@ -612,7 +613,7 @@ def test_bus_faults_in_run_equal_simulate(tmp_path, short_toml, spec, scenario):
     assert r["faults"] == [spec]
     if spec == "drop:0.05":  # issue 5: single losses bridged
         assert r["failsafe_entries"] == 0 and r["wheel_lock_s"] == 0.0
-    if spec.startswith("flood"):  # the babbling node starves everything below it: plain braking
+    if spec == "flood:0x000:4000:0.2":  # the babbler starves everything below it: plain braking
         assert r["failsafe_entries"] == 1 and r["plant_fallback_periods"] > 0
     if spec.startswith(("spoof", "flood", "fuzz")):
         assert r["third_node"]["sent"] > 0
@@ -635,9 +636,28 @@ def test_run_rejects_bus_faults_in_realtime_with_a_message(tmp_path):
 
 def test_hub_elsewhere_needs_the_option_and_warns(tmp_path, short_toml):
     """--hub-host binds the embedded hub to another address (here 127.0.0.2, still loopback),
-    with a warning; the run is the same."""
-    done = cli(["run", "--scenario", short_toml, "--hub-host", "127.0.0.2", "--json",
+    with a warning; the nodes connect there and the run is the same."""
+    done = cli(["run", "--scenario", short_toml, "--hub-host", "127.0.0.2",
                 "--log", str(tmp_path / "h.log")], tmp_path)
+    assert done.rc == 0 and done.left == [], done.err
     assert "warning: the hub listens on 127.0.0.2" in done.err
+    assert re.search(r"hub: ws://127\.0\.0\.2:\d+/", done.err), done.err
     sim = cli(["simulate", "--scenario", short_toml, "--json"], tmp_path)
-    assert done.json() == sim.json()
+    assert f"stopping distance         {sim.json()['stopping_distance_m']:.3f} m" in done.out
+
+
+def test_hub_binds_the_address_it_is_given():
+    hub = subprocess.Popen([sys.executable, "-m", "tools.hub", "--host", "127.0.0.2", "--port", "0"],
+                           cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        ready, _, _ = select.select([hub.stdout], [], [], 30)
+        assert ready, "the hub printed nothing"
+        port = int(re.fullmatch(r"PORT (\d+)\n", hub.stdout.readline()).group(1))
+        assert _listeners(port) == ["127.0.0.2"]
+    finally:
+        hub.terminate()
+        try:
+            hub.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            hub.kill()
+            hub.wait()

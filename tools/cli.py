@@ -111,8 +111,12 @@ def _faults(specs) -> tuple:
 
 
 def cmd_simulate(args) -> int:
+    faults = _faults(args.fault)
+    kill = next((f for f in faults if f.kind == "kill"), None)
+    if kill is not None:
+        raise UsageError(f"--fault {kill}: a process kill needs processes: use abs-sim run")
     cfg = RunConfig(_scenario(args.scenario), args.controller, args.reference, args.ecu,
-                    faults=_faults(args.fault), seed=args.seed)
+                    faults=faults, seed=args.seed)
     _report(run(cfg), cfg, args)
     return 0
 
@@ -127,7 +131,7 @@ def cmd_run(args) -> int:
     if not args.log.endswith((".log", ".asc", ".blf")):
         raise UsageError(f"--log must end in .log (candump), .asc or .blf, got {args.log!r}")
     faults = _faults(args.fault)
-    bus = tuple(str(f) for f in faults if f.kind != "kill")
+    bus = tuple(spec for spec, f in zip(args.fault or (), faults) if f.kind != "kill")  # as typed
     if bus and args.mode != "lockstep":
         raise UsageError("bus faults (--fault " + bus[0] + ") need --mode lockstep; "
                          "kill:PROC@T works in both modes")
@@ -350,7 +354,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_bench_bus)
     p = sub.add_parser("campaign", help="the fault matrix on paper (docs/RELIABILITY.md)")
     p.add_argument("--json", action="store_true")
-    p.add_argument("--quick", action="store_true", help="six in-memory rows only (CI)")
+    p.add_argument("--quick", action="store_true", help="seven in-memory rows only (CI)")
     p.set_defaults(func=cmd_campaign)
     p = sub.add_parser("params", help="derived figures of the plant parameters and surfaces")
     p.add_argument("--json", action="store_true")

@@ -93,6 +93,7 @@ def run(cfg: RunConfig) -> Trace:
     third = (ThirdNode(cfg.faults, cfg.seed, Codec(codec.db), cal.period)
              if any(f.kind in THIRD_NODE_KINDS for f in cfg.faults) else None)
     accepted = {"ecu": {}, "plant": {}}  # third-node frames that passed a receiver's checks, by message
+    ecu_last: list = []  # the ECU's frames of the last period
     for _ in range(n_max):
         frames = plant.outgoing()
         if ecu is not None and inj is None:  # lockstep: the ECU cycles on WHEEL_SPEEDS
@@ -106,9 +107,10 @@ def run(cfg: RunConfig) -> Trace:
                 count_accepted(accepted["plant"], plant.rx, fid, plant.receive(fid, data))
             for fid, data in wire:
                 count_accepted(accepted["ecu"], ecu.rx, fid, ecu.feed(fid, data, t))
-            for fid, data in inj.transfer(frames, "PLANT", t, wire):
+            for fid, data in inj.transfer(frames, "PLANT", t, wire, ecu_last):
                 ecu.feed(fid, data, t)
-            for reply in inj.transfer(ecu.cycle(t), "ECU", t, wire):
+            ecu_last = ecu.cycle(t)
+            for reply in inj.transfer(ecu_last, "ECU", t, wire, frames):
                 plant.receive(*reply)
         if cfg.ideal_from is not None and plant.out.t >= cfg.ideal_from - 1e-12:
             plant.ideal = True

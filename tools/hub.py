@@ -33,7 +33,7 @@ def main(argv=None) -> int:
     args = p.parse_args(argv)
     try:
         server = make_server(args.host, args.port, args.channel)
-    except OSError as exc:
+    except (OSError, OverflowError) as exc:  # in use, not an address of this host, port > 65535
         print(f"hub: cannot listen on {args.host}:{args.port}: {exc}", file=sys.stderr)
         return 2
     # a client that vanishes (killed by a fault, or Ctrl-C) is one line, not a traceback

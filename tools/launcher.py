@@ -130,12 +130,9 @@ def _hub_port(proc: subprocess.Popen) -> int:
 
 
 def _connect_host(host: str) -> str:
-    """The address the nodes connect to for a hub bound to `host` (a wildcard: loopback)."""
-    if host in ("0.0.0.0", ""):
-        return "127.0.0.1"
-    if host == "::":
-        return "[::1]"
-    return f"[{host}]" if ":" in host else host
+    """The address the nodes connect to for a hub bound to `host` (the wildcard: loopback).
+    python-can-remote's server is IPv4 only."""
+    return "127.0.0.1" if host in ("0.0.0.0", "") else host
 
 
 def _interrupt(signum, frame):

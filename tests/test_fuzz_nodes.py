@@ -109,7 +109,7 @@ def test_random_frames_into_the_ecu_node_are_never_acted_upon():
             got = ecu.cycle(k * CAL.period)
             # the same frames as without junk; only the rejection counts may differ
             assert [f for f in got if f[0] != stats_id] == [f for f in reply if f[0] != stats_id]
-        rejected = sum(n for r, n in ecu.rx.counts.items() if r not in (rx.TIMEOUT, rx.LOST))
+        rejected = sum(n for r, n in ecu.rx.counts.items() if r not in (rx.TIMEOUT, rx.LOST, rx.SUSPECT))
         ignored = sum(1 for _, _, (cid, _) in junk if cid in ecu.rx.known and cid not in ecu.rx.slots)
         assert rejected == len(junk) - ignored  # every junk frame counted, except other nodes' ids
 

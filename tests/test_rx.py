@@ -319,7 +319,8 @@ def test_random_frames_are_never_acted_upon_unchecked(node):
                 dropped += 1
             # only the accepted frame's slot changes, and only to that frame's values
             assert {fid: s.raw for fid, s in v.slots.items()} == held
-        assert sum(n for r, n in v.counts.items() if r not in (rx.TIMEOUT, rx.LOST)) == dropped
+        not_frames = (rx.TIMEOUT, rx.LOST, rx.SUSPECT)  # counts of events, not of dropped frames
+        assert sum(n for r, n in v.counts.items() if r not in not_frames) == dropped
 
     check()
 

@@ -309,3 +309,23 @@ def test_a_spoofed_run_shows_the_second_sender_and_the_failsafe_reason(tmp_path)
     (fs,) = rep["failsafe_entries"]
     assert set(fs["fault"]) >= {"wheel speed"}
     assert rep["ecu_rx_stats"]["SuspectEpisodes"] == 1
+
+
+def test_a_fuzzed_log_still_gives_the_run_s_kpis(tmp_path):
+    """20,000 random frames on the bus (fuzz): junk on 0x100 opens no period, junk on the
+    unprotected PLANT_TRUTH_B / ECU_DIAG is out of step and not used, so the time axis and
+    the stopping distance are the run's."""
+    scenario = tmp_path / "short-dry.toml"
+    scenario.write_text(SCENARIO)
+    log = tmp_path / "fuzz.log"
+    r = _cli("run", "--scenario", str(scenario), "--fault", "fuzz:20000", "--log", str(log), "--json",
+             timeout=120)
+    assert r.returncode == 0, r.stderr
+    run_kpi = json.loads(r.stdout)
+    ins = inspect_log.inspect_log(log)
+    rep = ins.report
+    assert abs(rep["stopping_distance_m"] / run_kpi["stopping_distance_m"] - 1) < 0.01
+    assert rep["time_axis"]["simtime_max_deviation_ms"] <= 10.0
+    junk = {m["name"]: m["implausible"] for m in rep["messages"]}
+    assert junk["PLANT_TRUTH_B"] > 0 and junk["ECU_DIAG"] > 0
+    assert len(rep["unknown"]) > 1000 and "more unknown identifiers" in inspect_log.text(ins)

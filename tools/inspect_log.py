@@ -18,7 +18,14 @@ time): the plant sends REFERENCE_SLIP, BRAKE_DEMAND, [PLANT_TRUTH_A,
 PLANT_TRUTH_B every second period] and WHEEL_SPEEDS last, so the k-th
 WHEEL_SPEEDS frame opens period k, t = k * (the DBC cycle time of
 WHEEL_SPEEDS); PLANT_TRUTH_B.SimTime checks (and, after lost periods,
-re-anchors) that axis. The ECU's frames after WHEEL_SPEEDS k (VALVE_CMD,
+re-anchors) that axis. Only a WHEEL_SPEEDS frame that passes the receiver's
+checks opens a period, together with the periods its counter gap says were
+lost, so junk on 0x100 (a fuzzer) or a corrupted frame does not shift the
+axis. Frames of unprotected messages outside their DBC ranges, and
+ECU_DIAG / PLANT_TRUTH_B frames out of step with their Cycle / SimTime
+sequence, are counted as implausible and not used. A second sender on a
+protected identifier (the counter window of dbc/rx.py) is named in a
+warning: its values cannot be told from the genuine ones. The ECU's frames after WHEEL_SPEEDS k (VALVE_CMD,
 ECU_CTRL_*, ECU_RX_STATS, ECU_DIAG) belong to period k. The plant stops
 sending once the vehicle is below 0.1 m/s, so the stop sample itself is not
 in the log: when the log ends that close to the stop, it is added one
@@ -306,7 +313,7 @@ class _Msg:
         self.times: list[float] = []
         self.sim: list[int] = []
         self.lines: list = []
-        self.dlc = self.crc = self.repeated = self.sequence = self.lost = 0
+        self.dlc = self.crc = self.repeated = self.sequence = self.lost = self.implausible = 0
         self.last_counter: dict = {}
         self.window: list[bool] = []  # counter anomalies of the last CRC-valid frames (dbc/rx.py)
         self.suspect = False
@@ -358,8 +365,10 @@ def analyse(log: LogData, db) -> Inspection:
     mode_events: list[dict] = []
     last_mode = None
     rx_stats = None
-    n_ws = 0  # WHEEL_SPEEDS frames seen so far
+    n_ws = 0  # periods opened so far (accepted WHEEL_SPEEDS frames and the ones they say were lost)
     ecu_open = False  # a period whose ECU values are still to come
+    seq_last: dict[str, float] = {}  # the sequence signal of the last accepted unprotected frame
+    seq_rejected: dict[str, float] = {}  # ... of the last one out of step (two in step: resync)
 
     for fr in log.frames:
         if fr.error:
@@ -382,6 +391,7 @@ def analyse(log: LogData, db) -> Inspection:
         s.sim.append(n_ws - 1 if m.name in ecu_names else n_ws)
         s.times.append(fr.timestamp)
         good = True
+        lost_here = 0  # frames of this message missing before this one (counter gap)
         if len(fr.data) != m.length:
             s.dlc += 1
             good = False
@@ -410,21 +420,30 @@ def analyse(log: LogData, db) -> Inspection:
                     s.suspect = suspect
                     if status == e2e.REPEATED:
                         s.repeated += 1
+                        good = False  # as the receiver: not taken
                     elif status == e2e.WRONGSEQUENCE:
                         s.sequence += 1
+                        good = False
                         if counter < e2e.COUNTER_MODULO:
                             s.last_counter[stream] = counter
                     else:
                         if status == e2e.OKSOMELOST:
-                            s.lost += (counter - s.last_counter[stream]) % e2e.COUNTER_MODULO - 1
+                            lost_here = (counter - s.last_counter[stream]) % e2e.COUNTER_MODULO - 1
+                            s.lost += lost_here
                         s.last_counter[stream] = counter
         if good:
             try:
-                latest[m.name] = m.decode(fr.data, decode_choices=False)
+                decoded = m.decode(fr.data, decode_choices=False)
             except Exception as exc:  # noqa: BLE001 - a frame cantools cannot decode
                 good = False
                 where = f"{log.path}:{fr.line}" if fr.line else log.path
                 warnings.append(f"{where}: {m.name} not decodable: {_reason(exc)}")
+            else:
+                if not data_id(m) and not _plausible(m, decoded, seq_last, seq_rejected, period):
+                    s.implausible += 1  # junk on an unprotected identifier (a third node)
+                    good = False
+                else:
+                    latest[m.name] = decoded
         if good and m.name in plant_names:
             fresh.add(m.name)
         if good and m.name == "ECU_DIAG":
@@ -440,15 +459,19 @@ def analyse(log: LogData, db) -> Inspection:
                 ecu_open = False
         if good and m.name == "ECU_RX_STATS":
             rx_stats = {k: int(v) for k, v in latest["ECU_RX_STATS"].items()}
-        if is_ws:
-            if ecu_open:  # no ECU cycle in the period (or no ECU at all)
-                ecu_rows.append({n: latest.get(n) for n in ecu_names})
-            ecu_open = True
-            plant_rows.append({n: latest.get(n) for n in plant_names})
-            fresh_rows.append(fresh)
-            ws_ok.append(good)
+        if is_ws and good:  # period k opens; so do the ones its counter says were lost
+            if s.suspect:  # two senders: a counter gap says nothing about lost periods
+                lost_here = 0
+            for j in range(lost_here + 1):
+                if ecu_open:  # no ECU cycle in the period (or no ECU at all)
+                    ecu_rows.append({n: latest.get(n) for n in ecu_names})
+                ecu_open = True
+                last = j == lost_here
+                plant_rows.append({n: latest.get(n) for n in plant_names})
+                fresh_rows.append(fresh if last else set())
+                ws_ok.append(last)
+                n_ws += 1
             fresh = set()
-            n_ws += 1
     if ecu_open:
         ecu_rows.append({n: latest.get(n) for n in ecu_names})
     for e in mode_events:  # ECU cycles after the plant's last period (realtime: it runs on)
@@ -463,7 +486,7 @@ def analyse(log: LogData, db) -> Inspection:
             continue
         cycle = (m.cycle_time or 0) / 1000.0 or None
         row = {"name": m.name, "id": m.frame_id, **_stats(s.times, cycle),
-               "dlc_errors": s.dlc, "e2e": bool(data_id(m))}
+               "dlc_errors": s.dlc, "e2e": bool(data_id(m)), "implausible": s.implausible}
         row["_sim"] = s.sim
         if data_id(m):
             row.update({"crc_errors": s.crc, "repeated": s.repeated, "wrong_sequence": s.sequence,
@@ -497,6 +520,47 @@ def analyse(log: LogData, db) -> Inspection:
     report["ecu_rx_stats"] = rx_stats
     report["warnings"] = warnings
     return Inspection(report, periods, meta)
+
+
+#: unprotected periodic messages with signals that step from frame to frame: (signal, lowest
+#: and highest step as a multiple of the unit, the unit: 1 or the WHEEL_SPEEDS period, modulo);
+#: DeadlineMisses only grows (it saturates at 255)
+SEQUENCES = {"ECU_DIAG": (("Cycle", 0, 6, None, 256), ("DeadlineMisses", 0, 6, None, None)),
+             "PLANT_TRUTH_B": (("SimTime", 1, 12, "period", None),)}
+
+
+def _plausible(m, decoded: dict, seq_last: dict, seq_rejected: dict, period: float | None) -> bool:
+    """An unprotected frame within its DBC ranges and, for SEQUENCES, in step with the last
+    accepted one (or with the last rejected one: two in step resynchronise)."""
+    for sig in m.signals:
+        v = decoded.get(sig.name)
+        if v is None:
+            continue
+        if (sig.minimum is not None and v < sig.minimum - 1e-6 * max(1.0, abs(sig.minimum))) or \
+                (sig.maximum is not None and v > sig.maximum + 1e-6 * max(1.0, abs(sig.maximum))):
+            return False
+    rules = SEQUENCES.get(m.name)
+    if rules is None or any(r[0] not in decoded for r in rules):
+        return True
+    values = tuple(decoded[r[0]] for r in rules)
+
+    def in_step(last) -> bool:
+        for (_, lo, hi, unit, modulo), v, before in zip(rules, values, last):
+            step = (period or 0.005) if unit == "period" else 1
+            d = v - before
+            if modulo:
+                d %= modulo
+            if not lo * step - 1e-9 <= d <= hi * step + 1e-9:
+                return False
+        return True
+
+    if m.name not in seq_last or in_step(seq_last[m.name]) or \
+            (m.name in seq_rejected and in_step(seq_rejected[m.name])):
+        seq_last[m.name] = values
+        seq_rejected.pop(m.name, None)
+        return True
+    seq_rejected[m.name] = values
+    return False
 
 
 def _sim_timeouts(rows: list[int], cycle: float | None, t: np.ndarray, period: float | None):
@@ -566,8 +630,9 @@ def _periods(plant_rows, ecu_rows, fresh_rows, ws_ok, period, warnings):
         warnings.append(f"the WHEEL_SPEEDS count lost step with PLANT_TRUTH_B.SimTime {resyncs} "
                         "time(s) (periods missing from the log): the time axis was re-anchored")
     if not all(ws_ok):
-        warnings.append(f"{ws_ok.count(False)} WHEEL_SPEEDS frame(s) failed the checks: their "
-                        "period holds the previous good values")
+        warnings.append(f"{ws_ok.count(False)} period(s) without a good WHEEL_SPEEDS frame (lost, or "
+                        "failed the checks; the counter of the next one tells): they hold the "
+                        "previous good values")
     cols["k"] = k
     cols["t"] = t
     return cols, axis
@@ -884,6 +949,9 @@ def _f(x, fmt=".2f") -> str:
     return "-" if x is None else format(x, fmt)
 
 
+UNKNOWN_ROWS = 10  # unknown identifiers listed in the text table (the most frequent)
+
+
 def text(ins: Inspection) -> str:
     """The per-message table, the KPI table and the ECU's diagnostics."""
     from tools.cli import kpi_table
@@ -907,15 +975,24 @@ def text(ins: Inspection) -> str:
             f"{(m['crc_errors'] if e2 else '-'):>6}{(m['repeated'] if e2 else '-'):>6}"
             f"{(m['wrong_sequence'] if e2 else '-'):>6}{(m['lost'] if e2 else '-'):>6}"
             f"{_f(m['timeouts'], 'd'):>5}{_f(m['timeouts_sim'], 'd'):>8}{m['dlc_errors']:>5}")
-    for u in r["unknown"]:
+    unknown = sorted(r["unknown"], key=lambda u: -u["count"])
+    for u in unknown[:UNKNOWN_ROWS]:
         per = u["period_ms"] or {}
         name = "unknown" + (" (ext)" if u["extended"] else "")
         lines.append(f"{name:<15}{u['id']:>#6x}{u['count']:>7}{_f(u['rate_hz'], '.1f'):>9}"
-                     f"{_f(per.get('min'), '.3f'):>8}{_f(per.get('mean'), '.3f'):>8}"
-                     f"{_f(per.get('max'), '.3f'):>8}{_f(u['jitter_ms'], '.3f'):>8}")
+                     f" {_f(per.get('min'), '.3f'):>7} {_f(per.get('mean'), '.3f'):>7}"
+                     f" {_f(per.get('max'), '.3f'):>7} {_f(u['jitter_ms'], '.3f'):>7}")
+    if len(unknown) > UNKNOWN_ROWS:
+        rest = unknown[UNKNOWN_ROWS:]
+        lines.append(f"... and {len(rest)} more unknown identifiers ({sum(u['count'] for u in rest)} "
+                     "frames; all of them in --json)")
     lines.append("periods and jitter from the log timestamps (wall clock); crc/rep/seq/lost: E2E "
                  f"checks; tmo: gaps > {TIMEOUT_PERIODS} cycle times (tmo sim: on the simulated "
                  "time axis)")
+    junk = {m["name"]: m["implausible"] for m in r["messages"] if m.get("implausible")}
+    if junk:
+        lines.append("frames of unprotected messages outside their DBC ranges or out of step, not "
+                     "used: " + ", ".join(f"{k} {v}" for k, v in junk.items()))
     ax = r["time_axis"]
     lines.append("")
     if ax["period_s"]:

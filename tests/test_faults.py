@@ -230,3 +230,14 @@ def test_simulate_rejects_faults_it_cannot_do_in_one_line(spec, needle):
     proc = subprocess.run([sys.executable, "-m", "tools.cli", "simulate", "--fault", spec],
                           capture_output=True, text=True, timeout=60)
     assert proc.returncode == 2 and needle in proc.stderr and "Traceback" not in proc.stderr
+
+
+def test_the_text_output_of_a_fault_run_says_what_the_faults_did(capsys):
+    from tools.cli import main
+
+    assert main(["simulate", "--fault", "spoof:VALVE_CMD:2", "--fault", "drop:0.01", "--seed", "1"]) == 0
+    out = capsys.readouterr().out
+    assert "faults: spoof:VALVE_CMD:2, drop:0.01" in out
+    assert "ECU FAILSAFE entries 0, plant fallback periods " in out
+    assert "plant receiver: " in out and "suspect 1" in out
+    assert "third node: " in out and "plant VALVE_CMD " in out

@@ -56,6 +56,23 @@ def kpi_table(k: dict) -> str:
     return "\n".join(f"{name:<{width}}  {value}" for name, value in rows)
 
 
+def fault_summary(k: dict) -> str:
+    """What the faults of a run did, in a few lines (the JSON has the same keys)."""
+    lines = [f"faults: {', '.join(k['faults'])}",
+             f"ECU FAILSAFE entries {k['failsafe_entries']}, plant fallback periods "
+             f"{k['plant_fallback_periods']}"]
+    for node in ("ecu", "plant"):
+        counts = {r: n for r, n in k["rejected_frames"][node].items() if n}
+        text = ", ".join(f"{r} {n}" for r, n in counts.items()) or "nothing rejected"
+        lines.append(f"{node} receiver: {text}")
+    if "third_node" in k:
+        t = k["third_node"]
+        acc = "; ".join(f"{node} " + (", ".join(f"{m} {n}" for m, n in by.items()) or "none")
+                        for node, by in t["accepted"].items())
+        lines.append(f"third node: {t['sent']} frames sent; passed the per-frame checks: {acc}")
+    return "\n".join(lines)
+
+
 def _add_run_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--scenario", default="paper",
                    help="built-in scenario name or a .toml file (default: paper)")
@@ -99,6 +116,8 @@ def _report(trace, cfg, args) -> None:
         print(json.dumps(k))
     else:
         print(kpi_table(k))
+        if "faults" in k:
+            print(fault_summary(k))
 
 
 def _faults(specs) -> tuple:

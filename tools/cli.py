@@ -59,15 +59,19 @@ def kpi_table(k: dict) -> str:
 def fault_summary(k: dict) -> str:
     """What the faults of a run did, in a few lines (the JSON has the same keys)."""
     lines = [f"faults: {', '.join(k['faults'])}",
-             f"ECU FAILSAFE entries {k['failsafe_entries']}, plant fallback periods "
+             f"ECU FAILSAFE entries {_fmt(k['failsafe_entries'])}, plant fallback periods "
              f"{k['plant_fallback_periods']}"]
     for node in ("ecu", "plant"):
-        counts = {r: n for r, n in k["rejected_frames"][node].items() if n}
-        text = ", ".join(f"{r} {n}" for r, n in counts.items()) or "nothing rejected"
+        rejected = k["rejected_frames"][node]
+        if rejected is None:  # killed: no report
+            lines.append(f"{node} receiver: no report (the process was killed)")
+            continue
+        text = ", ".join(f"{r} {n}" for r, n in rejected.items() if n) or "nothing rejected"
         lines.append(f"{node} receiver: {text}")
     if "third_node" in k:
         t = k["third_node"]
-        acc = "; ".join(f"{node} " + (", ".join(f"{m} {n}" for m, n in by.items()) or "none")
+        acc = "; ".join(f"{node} " + ("no report" if by is None else
+                                      ", ".join(f"{m} {n}" for m, n in by.items()) or "none")
                         for node, by in t["accepted"].items())
         lines.append(f"third node: {t['sent']} frames sent; passed the per-frame checks: {acc}")
     return "\n".join(lines)
@@ -91,9 +95,9 @@ def _report(trace, cfg, args) -> None:
     k = trace_kpis(trace, DEFAULT_CALIBRATION.cutoff_speed)
     if "faults" in trace.meta:  # what the faults did
         k["faults"] = trace.meta["faults"]
-        k["failsafe_entries"] = trace.meta.get("failsafe_entries", 0)  # the ECU's own count
-        k["rejected_frames"] = {"ecu": trace.meta.get("ecu_rejected_frames", {}),
-                                "plant": trace.meta.get("plant_rejected_frames", {})}
+        k["failsafe_entries"] = trace.meta.get("failsafe_entries")  # the ECU's own count
+        k["rejected_frames"] = {"ecu": trace.meta.get("ecu_rejected_frames"),
+                                "plant": trace.meta.get("plant_rejected_frames")}
         k["plant_fallback_periods"] = trace.meta.get("fallback_periods", 0)
         if "third_node" in trace.meta:
             k["third_node"] = trace.meta["third_node"]
@@ -186,13 +190,13 @@ def cmd_run(args) -> int:
     plant, ecu = result["plant"], result.get("ecu", {})
     trace = trace_from_rows(plant["rows"], cfg, plant["stopped"])
     if bus:  # what the faults did, as simulate reports it
-        trace.meta.update(faults=[str(f) for f in faults], failsafe_entries=ecu.get("failsafe_entries", 0),
-                          ecu_rejected_frames=ecu.get("rx_counts", {}),
+        trace.meta.update(faults=[str(f) for f in faults], failsafe_entries=ecu.get("failsafe_entries"),
+                          ecu_rejected_frames=ecu.get("rx_counts"),  # None: the ECU left no report
                           plant_rejected_frames=plant.get("rx_counts", {}),
                           fallback_periods=plant.get("fallback_periods", 0))
         if "third_node" in plant:
             trace.meta["third_node"] = {"sent": plant["third_node"]["sent"],
-                                        "accepted": {"ecu": ecu.get("third_node_accepted", {}),
+                                        "accepted": {"ecu": ecu.get("third_node_accepted"),
                                                      "plant": plant["third_node"]["accepted"]}}
     _report(trace, cfg, args)
     if not args.json:

@@ -289,11 +289,6 @@ class ThirdNode:
             return can_id | RTR_FLAG, b""
         return can_id, r.randbytes(r.randrange(9))
 
-    @property
-    def competing(self) -> bool:
-        """True if the node takes part in the bus-capacity model (a flood)."""
-        return any(f.kind == "flood" for f in self.faults)
-
 
 class FaultInjector:
     """Applies the faults to each node's frames, period by period."""

@@ -241,3 +241,10 @@ def test_the_text_output_of_a_fault_run_says_what_the_faults_did(capsys):
     assert "ECU FAILSAFE entries 0, plant fallback periods " in out
     assert "plant receiver: " in out and "suspect 1" in out
     assert "third node: " in out and "plant VALVE_CMD " in out
+
+
+def test_every_message_of_the_database_can_be_spoofed():
+    for m in Codec().db.messages:
+        node = third(f"spoof:{m.name}")
+        frames = [f for k in range(40) for f in node.frames(k)]
+        assert frames and all(fid == m.frame_id and len(d) == m.length for fid, d in frames)

@@ -129,12 +129,6 @@ def _hub_port(proc: subprocess.Popen) -> int:
     return int(line.split()[1])
 
 
-def _connect_host(host: str) -> str:
-    """The address the nodes connect to for a hub bound to `host` (the wildcard: loopback).
-    python-can-remote's server is IPv4 only."""
-    return "127.0.0.1" if host in ("0.0.0.0", "") else host
-
-
 def _interrupt(signum, frame):
     raise KeyboardInterrupt(signal.Signals(signum).name)
 
@@ -162,7 +156,7 @@ def run_system(cfg: SystemConfig, children: Children | None = None) -> dict:
                                          "--port", str(cfg.hub_port)],
                                  stdout=subprocess.PIPE, text=True)
             port = _hub_port(hub)
-            url = f"ws://{_connect_host(cfg.hub_host)}:{port}/"
+            url = f"ws://{cfg.hub_host}:{port}/"  # python-can-remote's server is IPv4 only
             if cfg.announce:
                 print(f"hub: {url}  (live view: python -m can.viewer -i remote "
                       f"-c {url} ; trace page: http{url[2:]})", file=sys.stderr, flush=True)

@@ -109,35 +109,28 @@ def _num(x: float) -> str:
     return text[:-2] if text.endswith(".0") else text
 
 
-def _seconds(text: str, spec: str, what: str) -> float:
-    """A finite time in s, or FaultError."""
+def _number(text: str, spec: str, what: str, ok, expected: str) -> float:
+    """float(text) if it is finite and ok(value); FaultError naming `what` otherwise."""
     try:
-        t = float(text)
+        x = float(text)
     except ValueError:
-        raise FaultError(f"{spec}: {what} must be a number (s)") from None
-    if not math.isfinite(t) or t < 0:
-        raise FaultError(f"{spec}: {what} must be a finite number >= 0 (s)")
-    return t
+        raise FaultError(f"{spec}: {what} must be a number, got {text!r}") from None
+    if not (math.isfinite(x) and ok(x)):
+        raise FaultError(f"{spec}: {what} must be {expected}, got {text!r}")
+    return x
+
+
+def _seconds(text: str, spec: str, what: str) -> float:
+    return _number(text, spec, what, lambda t: t >= 0.0, "a finite number >= 0 (s)")
 
 
 def _prob(text: str, spec: str) -> float:
-    try:
-        p = float(text)
-    except ValueError:
-        raise FaultError(f"{spec}: the probability must be a number, got {text!r}") from None
-    if not 0.0 <= p <= 1.0:
-        raise FaultError(f"{spec}: the probability must be in [0, 1], got {p}")
-    return p
+    return _number(text, spec, "the probability", lambda p: 0.0 <= p <= 1.0, "in [0, 1]")
 
 
 def _rate(text: str, spec: str) -> float:
-    try:
-        r = float(text)
-    except ValueError:
-        raise FaultError(f"{spec}: RATE must be a number of frames per second, got {text!r}") from None
-    if not 0.0 < r <= MAX_RATE:
-        raise FaultError(f"{spec}: RATE must be in (0, {MAX_RATE:g}] frames/s, got {r:g}")
-    return r
+    return _number(text, spec, "RATE", lambda r: 0.0 < r <= MAX_RATE,
+                   f"in (0, {MAX_RATE:g}] frames/s")
 
 
 def _window(args: list[str], spec: str) -> tuple[float, float]:

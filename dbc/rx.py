@@ -40,6 +40,8 @@ NOT_FOR_US = "not-for-us"
 #: A protected message whose counter window says a second sender is on its identifier.
 SUSPECT = "suspect"
 REASONS = (DLC, CRC, REPEATED, WRONGSEQUENCE, TIMEOUT, UNKNOWN)
+#: Receive statuses of an accepted frame.
+ACCEPTED = (e2e.OK, e2e.OKSOMELOST)
 
 
 class _Slot:
@@ -132,10 +134,6 @@ class RxValidator:
         """The latest accepted raw value of a signal."""
         slot = self.by_name[name]
         return slot.raw[slot.index[signal]]
-
-
-#: receive statuses of an accepted frame
-ACCEPTED = (e2e.OK, e2e.OKSOMELOST)
 
 
 def count_accepted(counts: dict, validator: RxValidator, frame_id: int, status: str) -> None:

@@ -134,12 +134,8 @@ def main(argv=None) -> int:
     args = parse(argv)
     try:
         args.fault = node_faults(args.fault, args.mode)
-    except FaultError as exc:
-        print(f"ecu: {exc}", file=sys.stderr)
-        return 2
-    try:
         bus = open_bus(args.interface, args.channel, args.bitrate)
-    except BusError as exc:
+    except (FaultError, BusError) as exc:
         print(f"ecu: {exc}", file=sys.stderr)
         return 2
     stop = stop_flag()

@@ -17,7 +17,8 @@ from __future__ import annotations
 
 from dbc import scaling
 from dbc.codec import Codec
-from dbc.rx import CRC, DLC, REPEATED, SUSPECT, TIMEOUT, UNKNOWN, WRONGSEQUENCE, RxValidator
+from dbc.rx import (ACCEPTED, CRC, DLC, REPEATED, SUSPECT, TIMEOUT, UNKNOWN, WRONGSEQUENCE,
+                    RxValidator)
 from ecu.firmware import mode as fw_modes
 
 TRIGGER = "WHEEL_SPEEDS"
@@ -120,7 +121,7 @@ class EcuNode:
             now = self.tick * self.period
         status = self.feed(frame_id, data, now)
         slot = self.rx.slots.get(frame_id)
-        if lockstep and slot is not None and slot.name == TRIGGER and status in ("OK", "OKSOMELOST"):
+        if lockstep and slot is not None and slot.name == TRIGGER and status in ACCEPTED:
             return self.cycle(now)
         return []
 

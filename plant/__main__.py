@@ -155,13 +155,9 @@ def main(argv=None) -> int:
     args = parse(argv)
     try:
         args.fault = node_faults(args.fault, args.mode)
-    except FaultError as exc:
-        print(f"plant: {exc}", file=sys.stderr)
-        return 2
-    try:
         load_scenario(args.scenario)
         bus = open_bus(args.interface, args.channel, args.bitrate)
-    except (ScenarioError, BusError) as exc:
+    except (FaultError, ScenarioError, BusError) as exc:
         print(f"plant: {exc}", file=sys.stderr)
         return 2
     if args.start_file:

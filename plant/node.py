@@ -13,7 +13,7 @@ from __future__ import annotations
 
 from dbc import scaling
 from dbc.codec import Codec
-from dbc.rx import RxValidator
+from dbc.rx import ACCEPTED, RxValidator
 from plant.model import STOP_SPEED, Plant, PlantInputs
 from plant.params import DEFAULT_PARAMS
 from plant.road_observer import ReferenceSlip
@@ -84,7 +84,7 @@ class PlantNode:
     def receive(self, frame_id: int, data: bytes) -> str:
         """Feed one frame from the bus (validated; time is the simulated time); its status."""
         status = self.rx.feed(frame_id, data, self.out.t)
-        if status not in ("OK", "OKSOMELOST"):
+        if status not in ACCEPTED:
             return status
         name = self.rx.slots[frame_id].name
         if name == "ECU_DIAG":

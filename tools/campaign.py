@@ -41,9 +41,19 @@ def _split(entry: str) -> tuple[str, int, bool]:
     return words[0], seed, "(run)" in words or words[0].startswith("kill:")
 
 
-def _third(meta: dict) -> dict:
+def _result_row(label: str, trace) -> dict:
+    """A row from a finished run's trace and its fault meta (in memory or from the processes)."""
+    meta = trace.meta
+    k = trace_kpis(trace, DEFAULT_CALIBRATION.cutoff_speed)
+    rejected = {f"{node}_{r}": n for node in ("ecu", "plant")
+                for r, n in (meta.get(f"{node}_rejected_frames") or {}).items() if n}
+    row = {"fault": label, "crashed": False, "stopping_distance_m": k["stopping_distance_m"],
+           "wheel_lock_s": k["wheel_lock_s"], "failsafe_entries": meta.get("failsafe_entries"),
+           "rejected_frames": rejected, "plant_fallback_periods": meta.get("fallback_periods")}
     t = meta.get("third_node")
-    return {} if t is None else {"third_node_sent": t["sent"], "third_node_accepted": t["accepted"]}
+    if t is not None:
+        row.update(third_node_sent=t["sent"], third_node_accepted=t["accepted"])
+    return row
 
 
 def process_row(fault: str, scenario: str = "paper", seed: int = 1, label: str | None = None) -> dict:
@@ -52,7 +62,7 @@ def process_row(fault: str, scenario: str = "paper", seed: int = 1, label: str |
     from pathlib import Path
 
     from tools.closedloop import trace_from_rows
-    from tools.launcher import LaunchError, SystemConfig, run_system
+    from tools.launcher import LaunchError, SystemConfig, fault_meta, run_system
 
     f = parse_fault(fault)
     label = label or fault
@@ -66,24 +76,15 @@ def process_row(fault: str, scenario: str = "paper", seed: int = 1, label: str |
                 "wheel_lock_s": None, "failsafe_entries": None, "rejected_frames": {}}
     finally:
         shutil.rmtree(work, ignore_errors=True)
-    ecu = result.get("ecu", {})
-    base = {"fault": label, "crashed": False, "exit_status": result["exit_status"],
-            "failsafe_entries": ecu.get("failsafe_entries"), "rejected_frames": {}}
     if "plant" not in result:  # the plant itself was killed: no stop to measure
-        return {**base, "stopping_distance_m": None, "wheel_lock_s": None,
+        return {"fault": label, "crashed": False, "exit_status": result["exit_status"],
+                "failsafe_entries": result.get("ecu", {}).get("failsafe_entries"),
+                "rejected_frames": {}, "stopping_distance_m": None, "wheel_lock_s": None,
                 "note": "plant killed: no trace; the log holds the run up to the kill"}
     plant = result["plant"]
     trace = trace_from_rows(plant["rows"], RunConfig(load_scenario(scenario)), plant["stopped"])
-    k = trace_kpis(trace, DEFAULT_CALIBRATION.cutoff_speed)
-    rejected = {f"ecu_{r}": n for r, n in ecu.get("rx_counts", {}).items() if n}
-    rejected.update({f"plant_{r}": n for r, n in plant.get("rx_counts", {}).items() if n})
-    third = {}
-    if "third_node" in plant:
-        third = {"third_node_sent": plant["third_node"]["sent"],
-                 "third_node_accepted": {"ecu": ecu.get("third_node_accepted", {}),
-                                         "plant": plant["third_node"]["accepted"]}}
-    return {**base, "stopping_distance_m": k["stopping_distance_m"], "wheel_lock_s": k["wheel_lock_s"],
-            "rejected_frames": rejected, "plant_fallback_periods": plant["fallback_periods"], **third}
+    trace.meta.update(fault_meta(result))
+    return {**_result_row(label, trace), "exit_status": result["exit_status"]}
 
 
 def row(entry: str | None, scenario: str = "paper") -> dict:
@@ -99,13 +100,7 @@ def row(entry: str | None, scenario: str = "paper") -> dict:
         return {"fault": entry or "nominal", "crashed": True, "error": f"{type(exc).__name__}: {exc}",
                 "stopping_distance_m": None, "wheel_lock_s": None, "failsafe_entries": None,
                 "rejected_frames": {}}
-    k = trace_kpis(trace, DEFAULT_CALIBRATION.cutoff_speed)
-    rejected = {f"ecu_{r}": n for r, n in trace.meta.get("ecu_rejected_frames", {}).items() if n}
-    rejected.update({f"plant_{r}": n for r, n in trace.meta.get("plant_rejected_frames", {}).items() if n})
-    return {"fault": entry or "nominal", "crashed": False,
-            "stopping_distance_m": k["stopping_distance_m"], "wheel_lock_s": k["wheel_lock_s"],
-            "failsafe_entries": trace.meta.get("failsafe_entries", 0), "rejected_frames": rejected,
-            "plant_fallback_periods": trace.meta.get("fallback_periods", 0), **_third(trace.meta)}
+    return _result_row(entry or "nominal", trace)
 
 
 def campaign(faults=FULL, progress=None) -> dict:

@@ -146,7 +146,7 @@ def cmd_simulate(args) -> int:
 
 def cmd_run(args) -> int:
     from tools.closedloop import trace_from_rows
-    from tools.launcher import LaunchError, SystemConfig, run_system
+    from tools.launcher import LaunchError, SystemConfig, fault_meta, run_system
 
     scenario = _scenario(args.scenario)
     if not 0 <= args.hub_port <= 65535:
@@ -187,17 +187,9 @@ def cmd_run(args) -> int:
     if "plant" not in result:
         raise UsageError("the plant left no trace")
     cfg = RunConfig(scenario, args.controller, args.reference, args.ecu)
-    plant, ecu = result["plant"], result.get("ecu", {})
-    trace = trace_from_rows(plant["rows"], cfg, plant["stopped"])
+    trace = trace_from_rows(result["plant"]["rows"], cfg, result["plant"]["stopped"])
     if bus:  # what the faults did, as simulate reports it
-        trace.meta.update(faults=[str(f) for f in faults], failsafe_entries=ecu.get("failsafe_entries"),
-                          ecu_rejected_frames=ecu.get("rx_counts"),  # None: the ECU left no report
-                          plant_rejected_frames=plant.get("rx_counts", {}),
-                          fallback_periods=plant.get("fallback_periods", 0))
-        if "third_node" in plant:
-            trace.meta["third_node"] = {"sent": plant["third_node"]["sent"],
-                                        "accepted": {"ecu": ecu.get("third_node_accepted"),
-                                                     "plant": plant["third_node"]["accepted"]}}
+        trace.meta.update(faults=[str(f) for f in faults], **fault_meta(result))
     _report(trace, cfg, args)
     if not args.json:
         ecu = result.get("ecu", {})

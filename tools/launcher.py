@@ -140,6 +140,20 @@ def _set_handlers(handlers: dict) -> dict:
     return {sig: signal.signal(sig, h) for sig, h in handlers.items() if h is not None}
 
 
+def fault_meta(result: dict) -> dict:
+    """The trace meta of `abs-sim simulate` with faults (tools/closedloop.py), from the
+    processes' reports; the ECU's entries are None when it left no report (killed)."""
+    plant, ecu = result["plant"], result.get("ecu", {})
+    meta = {"failsafe_entries": ecu.get("failsafe_entries"), "ecu_rejected_frames": ecu.get("rx_counts"),
+            "plant_rejected_frames": plant.get("rx_counts", {}),
+            "fallback_periods": plant.get("fallback_periods", 0)}
+    if "third_node" in plant:
+        meta["third_node"] = {"sent": plant["third_node"]["sent"],
+                              "accepted": {"ecu": ecu.get("third_node_accepted"),
+                                           "plant": plant["third_node"]["accepted"]}}
+    return meta
+
+
 def run_system(cfg: SystemConfig, children: Children | None = None) -> dict:
     """Run the processes to the end; the plant's trace and every child's report.
 

@@ -117,7 +117,7 @@ def test_piped_simulate_text_has_no_escape_codes():
     assert "\x1b" not in r.stdout + r.stderr
     # the default since issue 12: the onboard optimal slip (with the sensors, the ECU's estimate)
     assert re.search(r"^reference\s+onboard$", r.stdout, re.M), r.stdout
-    assert re.search(r"^stopping distance\s+83\.849 m$", r.stdout, re.M), r.stdout
+    assert re.search(r"^stopping distance\s+83\.943 m$", r.stdout, re.M), r.stdout
 
 
 @pytest.mark.parametrize("choice", ["sim", "wall"])

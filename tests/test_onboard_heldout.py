@@ -41,3 +41,31 @@ def test_onboard_within_the_bound_without_lock(path):
     ratio = k["stopping_distance_m"] / kb["stopping_distance_m"]
     assert ratio <= BOUND_RATIO, ratio
     assert k["vehicle_speed_error_rms"] <= 0.02, k["vehicle_speed_error_rms"]
+
+
+#: cars whose brake gain K_b differs from the ECU's 15 N m/bar (tests/data/brake_gain/):
+#: the estimator's force (15) carries the ECU's K_b, and the slope it needs is 2-5 % of the
+#: brake-torque term's swing (docs/ASSUMPTIONS.md, "Onboard optimal slip": a brake gain off
+#: the calibration). Before the gain tolerance on low grip, with more gain than calibrated
+#: the estimate climbed to S_MAX on ice and snow (firmware, the bound's ratio: ice +10 %
+#: 1.083, ice +20 % 1.117, snow +20 % 1.159); measured with it: 1.012, 1.028, 1.015, and
+#: dry -10 % 1.032 (1.035 before: there the gain pushes the estimate down, the safe side).
+BRAKE_GAIN = sorted((Path(__file__).parent / "data" / "brake_gain").glob("*.toml"))
+
+
+def test_there_are_brake_gain_cars():
+    assert len(BRAKE_GAIN) >= 3, BRAKE_GAIN
+
+
+@pytest.mark.parametrize("path", BRAKE_GAIN, ids=[p.stem for p in BRAKE_GAIN])
+def test_onboard_on_a_car_whose_brake_gain_differs(path):
+    scenario = load_scenario(str(path))
+    assert scenario.vehicle_params().brake_gain != DEFAULT_CALIBRATION.brake_gain  # not the ECU's
+    onboard = run(RunConfig(scenario, reference="onboard", ecu="fixed"))
+    bound = run(RunConfig(scenario, controller="ideal-actuator", reference="optimizer"))
+    k = trace_kpis(onboard, DEFAULT_CALIBRATION.cutoff_speed)
+    kb = trace_kpis(bound, DEFAULT_CALIBRATION.cutoff_speed)
+    assert onboard.stopped and k["wheel_lock_s"] == 0.0, k
+    assert onboard.meta.get("failsafe_entries") == 0
+    ratio = k["stopping_distance_m"] / kb["stopping_distance_m"]
+    assert ratio <= BOUND_RATIO, ratio

@@ -212,6 +212,8 @@ class PeakCalibration:
     gate_q15: int
     d_floor_q15: int
     g_max_q15: int
+    gain_tol_q15: int  # K_b's uncertainty: N is shrunk by this x |N of the torque term|
+    tol_mu_q15: int  # ... while mu_veh's slow mean is below this
     step_q15: int  # KAPPA T H
     s_min_q15: int
     s_max_q15: int
@@ -251,6 +253,8 @@ def derive_peak(cal: OdafncCalibration = DEFAULT_CALIBRATION) -> PeakCalibration
         gate_q15=_q(ps.GATE, Q15),
         d_floor_q15=_q(ps.D_FLOOR, Q15),
         g_max_q15=_q(ps.G_MAX, Q15),
+        gain_tol_q15=_q(ps.GAIN_TOL, Q15),
+        tol_mu_q15=_q(ps.TOL_MU, Q15),
         step_q15=_q(ps.KAPPA * t * ps.DITHER_HALF, Q15),
         s_min_q15=_q(ps.S_MIN, Q15),
         s_max_q15=_q(ps.S_MAX, Q15),

@@ -4,7 +4,8 @@ The algorithm is ecu/floatref/peak_slip.py's, step for step (force from the
 wheel dynamics (15) with P_hat one cycle back, where the edge-timed wheel
 reading's difference stands; running means over BOX cycles; block means over
 the settled part of each dither half period; the second differences that
-cancel linear drifts; the slope by least squares with forgetting; the
+cancel linear drifts; the slope by least squares with forgetting; on low
+grip N shrunk by the brake gain's tolerance on the torque term's own sum; the
 elasticity g; peak seeking on ln s_hat; the first seed (kept where the slope
 says climb) and the re-seeds on a surface change at Burckhardt's prior of
 mu_veh = a / g; the floor s_hat >= that prior; the gate on the tracking
@@ -25,6 +26,7 @@ Constants come from ecu/firmware/calibration_q.py `derive_peak` (PeakCalibration
 | running sums      | sum_f, sum_s  | N, -         | sum of BOX Q2 / Q15 values      |
 | block sums        | acc_s, acc_f  | -, N         | sum of H - SKIP Q15 / Q2 running means |
 | N, D sums         | num, den      | N, -         | 2 x block sums (Q2, Q15), forgetting Q15 |
+| N of K_b P alone  | num_p         | N            | as num (the brake-torque term, Q2) |
 | g (elasticity)    | g_q15         | -            | Q15, clamped to +-g_max_q15     |
 
 Scaling and overflow (H = DITHER_HALF = 20, SKIP = 4, BOX = 4 at the default):
@@ -42,6 +44,8 @@ Scaling and overflow (H = DITHER_HALF = 20, SKIP = 4, BOX = 4 at the default):
   < 2^23; N = 2 F_j - F_{j-1} - F_{j+1} < 2^25, D < 2^22, and with forgetting
   l < 1 (sum of l^i < 1 / (1 - l) = 3.5 at the default) the sums stay below
   2^27 and 2^24; saturated there.
+* the gain tolerance: num_p as num (< 2^27, saturated); tol = |num_p| x
+  gain_tol_q15 >> 15 < 2^27; num shrunk by tol towards 0 stays within +-2^27.
 * g_q15 = (num * s_j << 15) // (den * f_j): num * s_j < 2^47, shifted < 2^62
   (int64); den * f_j < 2^47. Floor division of integers only.
 * s_hat += (s_hat * g_q15 * step_q15) >> 30, |g| <= 0.5, step = KAPPA T H:
@@ -83,17 +87,22 @@ class PeakSlip:
         self.seen = [False] * n
         self.acc_s = [0] * n
         self.acc_f = [0] * n
+        self.acc_p = [0] * n  # block sum of the brake-torque term alone
         self.acc_n = [0] * n
         self.acc_ok = [True] * n
         self.blk_s = [[0, 0, 0] for _ in range(n)]  # the last three blocks, oldest first
         self.blk_f = [[0, 0, 0] for _ in range(n)]
+        self.blk_p = [[0, 0, 0] for _ in range(n)]
         self.blk_ok = [[False, False, False] for _ in range(n)]
         self.num = [0] * n
         self.den = [0] * n
+        self.num_p = [0] * n  # the N sum of the torque term
         self.ring_f = [[0] * pc.box for _ in range(n)]  # the last BOX forces and slips
         self.ring_s = [[0] * pc.box for _ in range(n)]
+        self.ring_p = [[0] * pc.box for _ in range(n)]
         self.sum_f = [0] * n
         self.sum_s = [0] * n
+        self.sum_p = [0] * n
         self.fill = [0] * n  # samples in the ring since the estimator (re)started
         self.reset()
 
@@ -116,12 +125,14 @@ class PeakSlip:
         """Channel ch's block sums, blocks and slope sums emptied."""
         self.acc_s[ch] = 0
         self.acc_f[ch] = 0
+        self.acc_p[ch] = 0
         self.acc_n[ch] = 0
         self.acc_ok[ch] = True
         for j in range(3):
             self.blk_ok[ch][j] = False
         self.num[ch] = 0
         self.den[ch] = 0
+        self.num_p[ch] = 0
 
     def begin(self, decel_raw: int, active: bool) -> None:
         """Once per cycle before the channels, on the reference-speed estimator's deceleration
@@ -168,16 +179,19 @@ class PeakSlip:
     def _close_block(self, ch: int) -> None:
         """End of a block: into the last three; with three good ones, the slope and s_hat."""
         pc = self.pc
-        bs, bf, bo = self.blk_s[ch], self.blk_f[ch], self.blk_ok[ch]
+        bs, bf, bo, bp = self.blk_s[ch], self.blk_f[ch], self.blk_ok[ch], self.blk_p[ch]
         for j in range(2):
             bs[j] = bs[j + 1]
             bf[j] = bf[j + 1]
+            bp[j] = bp[j + 1]
             bo[j] = bo[j + 1]
         bs[2] = self.acc_s[ch]
         bf[2] = self.acc_f[ch]
+        bp[2] = self.acc_p[ch]
         bo[2] = self.acc_ok[ch] and self.acc_n[ch] == pc.dither_half - pc.skip
         self.acc_s[ch] = 0
         self.acc_f[ch] = 0
+        self.acc_p[ch] = 0
         self.acc_n[ch] = 0
         self.acc_ok[ch] = True
         if not (bo[0] and bo[1] and bo[2]):
@@ -186,15 +200,24 @@ class PeakSlip:
         sg = -self.sign(ch, self.k - pc.lag - 1)
         n2 = sg * (2 * bf[1] - bf[0] - bf[2])
         d2 = sg * (2 * bs[1] - bs[0] - bs[2])
+        p2 = sg * (2 * bp[1] - bp[0] - bp[2])
         self.num[ch] = sat(((self.num[ch] * pc.lam_q15 + (1 << 14)) >> Q15_SHIFT) + n2,
                            -NUM_LIMIT, NUM_LIMIT)
         self.den[ch] = sat(((self.den[ch] * pc.lam_q15 + (1 << 14)) >> Q15_SHIFT) + d2,
                            -DEN_LIMIT, DEN_LIMIT)
+        self.num_p[ch] = sat(((self.num_p[ch] * pc.lam_q15 + (1 << 14)) >> Q15_SHIFT) + p2,
+                             -NUM_LIMIT, NUM_LIMIT)
         s1, f1 = bs[1], bf[1]
         # den > D_FLOOR s_j: in sums, den (2 H Q15) against d_floor_q15 x s1 (H Q15) x 2
         if f1 <= 0 or (self.den[ch] << Q15_SHIFT) <= 2 * pc.d_floor_q15 * s1:
             return
-        g = ((self.num[ch] * s1) << Q15_SHIFT) // (self.den[ch] * f1)
+        # K_b known to gain_tol on low grip: only N beyond gain_tol |N of the torque term| (Q15)
+        num = self.num[ch]
+        if self.mu_slow_q15 < pc.tol_mu_q15:
+            np_abs = self.num_p[ch] if self.num_p[ch] > 0 else -self.num_p[ch]
+            tol = (np_abs * pc.gain_tol_q15) >> Q15_SHIFT
+            num = num - tol if num > tol else num + tol if num < -tol else 0
+        g = ((num * s1) << Q15_SHIFT) // (self.den[ch] * f1)
         g = sat(g, -pc.g_max_q15, pc.g_max_q15)
         s = self.s_hat_q15[ch]
         s += (s * g * pc.step_q15 + (1 << 29)) >> 30
@@ -209,16 +232,19 @@ class PeakSlip:
             # edge averages, T/2 late): P_hat one cycle back, the slip between both readings
             dp = self.p_prev[ch] - pc.reservoir_q8
             torque_q8 = (dp * pc.kb_q8) >> 8 if dp > 0 else 0  # N m, Q8
+            brake_q2 = (torque_q8 * pc.inv_r_q16) >> 22  # the torque term alone, Q2 N
             torque_q8 += (wheel_raw - self.w_prev[ch]) * pc.inertia_q8  # + I dw/dt
             force_q2 = (torque_q8 * pc.inv_r_q16) >> 22  # / R, Q8 -> Q2
             s_mid = (s + self.s_prev[ch]) >> 1
             if self.fill[ch] == 0:  # (re)started: an empty ring
-                rf, rs = self.ring_f[ch], self.ring_s[ch]
+                rf, rs, rp = self.ring_f[ch], self.ring_s[ch], self.ring_p[ch]
                 for j in range(pc.box):
                     rf[j] = 0
                     rs[j] = 0
+                    rp[j] = 0
                 self.sum_f[ch] = 0
                 self.sum_s[ch] = 0
+                self.sum_p[ch] = 0
             # the mean over the last BOX cycles: dw/dt over BOX cycles, not one (the readings'
             # edge-timing noise enters BOX times less), P_hat and the slip over the same span
             j = self.k % pc.box
@@ -226,12 +252,15 @@ class PeakSlip:
             self.ring_f[ch][j] = force_q2
             self.sum_s[ch] += s_mid - self.ring_s[ch][j]
             self.ring_s[ch][j] = s_mid
+            self.sum_p[ch] += brake_q2 - self.ring_p[ch][j]
+            self.ring_p[ch][j] = brake_q2
             if self.fill[ch] < pc.box:
                 self.fill[ch] += 1
             if (self.k - pc.lag - 1) % pc.dither_half >= pc.skip:  # the settled part only
                 half = 1 << (pc.box_shift - 1) if pc.box_shift else 0
                 self.acc_s[ch] += (self.sum_s[ch] + half) >> pc.box_shift
                 self.acc_f[ch] += (self.sum_f[ch] + half) >> pc.box_shift
+                self.acc_p[ch] += (self.sum_p[ch] + half) >> pc.box_shift
                 self.acc_n[ch] += 1
                 if self.fill[ch] < pc.box:
                     self.acc_ok[ch] = False

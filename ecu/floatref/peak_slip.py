@@ -30,6 +30,12 @@ what the ECU has, per wheel and cycle k (period T):
    sum l^i sigma D, sigma = the dither sign of block j. Normalised, g = c1 s_j / F_j is
    the elasticity d ln F / d ln s: positive left of the peak, negative right
    of it, 0 at the peak (the dmu/dslip sign of a peak-seeking ABS).
+   The brake gain K_b in F is the ECU's calibration, and the net N is only
+   2-5 % of the brake-torque term's second difference N_P (it cancels the
+   inertia term's; measured on custom-split and ice): a K_b 10 % below the
+   car's reads as a climb of 0.1 N_P. So on low grip (mu_veh's slow mean
+   below TOL_MU), where the true slope is the smallest, N counts only beyond
+   GAIN_TOL |N_P| (the sums with forgetting: N shrunk towards 0 by that).
 3. Peak seeking: d ln s_hat / dt = KAPPA sat(g, +-G_MAX) (Euler, once per
    block: s_hat <- s_hat (1 + KAPPA T H g)), s_hat clamped to
    [S_MIN, S_MAX]. It starts at S_START, is seeded at the prior s0(mu) of
@@ -96,6 +102,8 @@ EARLY_MU = 0.5
 SKIP = 4  # cycles at the start of each block's window left out (the slip's transition)
 LAG = 12  # cycles from a dither switch to the start of its window (the slip's response)
 D_FLOOR = 1.0e-4  # the slip excursion sum D below this (relative to s_hat): no slope yet
+TOL_MU = 0.5  # ... on low grip only (mu_veh's slow mean below this)
+GAIN_TOL = 0.2  # the brake gain K_b is known to +-this (pad friction): the slope's N is shrunk by it
 
 
 def prior_slip(mu: float) -> float:
@@ -129,9 +137,10 @@ class PeakSlip:
         self.w_prev = [None] * n
         self.s_prev = [0.0] * n
         self.p_prev = [0.0] * n
-        self.acc = [[0.0, 0.0, 0, True] for _ in range(n)]  # block sums of s, F; count; all gated in
+        self.acc = [[0.0, 0.0, 0, True, 0.0] for _ in range(n)]  # block sums of s, F; count; gated in; torque
         self.blocks = [[] for _ in range(n)]  # the last three blocks: (mean s, mean F, sign) or None
         self.num = [0.0] * n  # sum l^i sigma N
+        self.num_p = [0.0] * n  # sum l^i sigma N of the brake-torque term alone
         self.den = [0.0] * n  # sum l^i sigma D
         self.ring = [[] for _ in range(n)]  # the last BOX (force, slip) samples, oldest first
         self.mu_slow = 0.0
@@ -143,8 +152,8 @@ class PeakSlip:
     def _clear(self, ch: int) -> None:
         """Channel ch's block sums, blocks and slope sums emptied."""
         self.blocks[ch] = []
-        self.acc[ch] = [0.0, 0.0, 0, True]
-        self.num[ch] = self.den[ch] = 0.0
+        self.acc[ch] = [0.0, 0.0, 0, True, 0.0]
+        self.num[ch] = self.den[ch] = self.num_p[ch] = 0.0
 
     def reseed(self, mu: float, direction: int = 0) -> None:
         """A seed at the prior of mu. The first (direction 0): every channel to the prior,
@@ -200,18 +209,24 @@ class PeakSlip:
         acc = self.acc[ch]
         blocks = self.blocks[ch]
         good = acc[3] and acc[2] == DITHER_HALF - SKIP
-        blocks.append((acc[0] / acc[2], acc[1] / acc[2], self.sign(ch, self.k - LAG - 1))
+        blocks.append((acc[0] / acc[2], acc[1] / acc[2], self.sign(ch, self.k - LAG - 1), acc[4] / acc[2])
                       if good else None)
         if len(blocks) > 3:
             blocks.pop(0)
-        self.acc[ch] = [0.0, 0.0, 0, True]
+        self.acc[ch] = [0.0, 0.0, 0, True, 0.0]
         if len(blocks) < 3 or None in blocks:
             return
-        (s0, f0, _), (s1, f1, sg), (s2, f2, _) = blocks
+        (s0, f0, _, p0), (s1, f1, sg, p1), (s2, f2, _, p2) = blocks
         self.num[ch] = self.lam * self.num[ch] + sg * (f1 - 0.5 * (f0 + f2))
+        self.num_p[ch] = self.lam * self.num_p[ch] + sg * (p1 - 0.5 * (p0 + p2))
         self.den[ch] = self.lam * self.den[ch] + sg * (s1 - 0.5 * (s0 + s2))
         if self.den[ch] > D_FLOOR * s1 and f1 > 0.0:
-            g = self.num[ch] / self.den[ch] * s1 / f1
+            # K_b is known to GAIN_TOL: the brake-torque term's part of N is that uncertain, and
+            # on low grip it cancels an inertia term 20 x the net: only N beyond it counts
+            num = self.num[ch]
+            tol = GAIN_TOL * abs(self.num_p[ch]) if self.mu_slow < TOL_MU else 0.0
+            num = num - tol if num > tol else num + tol if num < -tol else 0.0
+            g = num / self.den[ch] * s1 / f1
             g = max(-G_MAX, min(G_MAX, g))
             self.s_hat[ch] *= 1.0 + KAPPA * self.cal.period * DITHER_HALF * g
             self.s_hat[ch] = max(S_MIN, min(S_MAX, self.s_hat[ch]))
@@ -227,13 +242,14 @@ class PeakSlip:
             force = (torque + cal.wheel_inertia * (omega - self.w_prev[ch]) / cal.period) / cal.wheel_radius
             s_mid = 0.5 * (s + self.s_prev[ch])
             ring = self.ring[ch]
-            ring.append((force, s_mid))
+            ring.append((force, s_mid, torque / cal.wheel_radius))
             if len(ring) > BOX:
                 ring.pop(0)
             acc = self.acc[ch]
             if (self.k - LAG - 1) % DITHER_HALF >= SKIP:  # the part of the window that counts
                 acc[0] += sum(x[1] for x in ring) / BOX  # running means over BOX cycles
                 acc[1] += sum(x[0] for x in ring) / BOX
+                acc[4] += sum(x[2] for x in ring) / BOX
                 acc[2] += 1
                 if len(ring) < BOX:
                     acc[3] = False

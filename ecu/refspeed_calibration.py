@@ -47,6 +47,11 @@ class RefSpeedCalibration:
     # a wheel's surface speed jumping more than this in one period is not physical (the
     # largest wheel deceleration, full brake torque on no friction, is ~1.1 m/s per period)
     max_wheel_step: float = 1.5  # m/s per period
+    # a reading that fell into the low band within this of a step larger than max_wheel_step got
+    # there as no wheel does: the sensor (a dead edge-timed sensor's reading decays as the pitch
+    # over the time since its last edge: the first step is the large one); otherwise the wheel
+    # slowed as a wheel does and is locked (WHEEL_LOCKED, docs/ASSUMPTIONS.md "Reference speed")
+    jump_memory: float = 0.04  # s
     noisy_up: int = 8  # leaky counter: + noisy_up per implausible step, - 1 per plausible one
     noisy_limit: int = 64  # the sensor is noisy at this count
     # the accelerometer's raw output unchanged this long: stuck (its noise moves it every sample)
@@ -99,6 +104,7 @@ class FixedRefSpeedCalibration:
     keep_q15: int  # 1 - implausible_slip in Q15
     dead_periods: int
     max_step_q16: int
+    jump_memory_periods: int
     noisy_up: int
     noisy_limit: int
     stuck_periods: int
@@ -135,6 +141,7 @@ def derive(rc: RefSpeedCalibration = DEFAULT_REFSPEED) -> FixedRefSpeedCalibrati
         keep_q15=round((1.0 - rc.implausible_slip) * Q15),
         dead_periods=round(rc.dead_time / rc.period),
         max_step_q16=round(rc.max_wheel_step / lsb_v * q16),
+        jump_memory_periods=round(rc.jump_memory / rc.period),
         noisy_up=rc.noisy_up,
         noisy_limit=rc.noisy_limit,
         stuck_periods=round(rc.stuck_time / rc.period),

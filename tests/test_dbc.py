@@ -190,3 +190,21 @@ def test_declared_maximum_is_representable():
             if s.maximum is not None and s.maximum > hi * s.scale + s.offset + 1e-12:
                 bad.append(f"{m.name}.{s.name}")
     assert not bad, bad
+
+
+def test_the_sensor_fault_codes_are_the_dbc_value_table():
+    """ECU_DIAG.SensorFault: the firmware's and the float twin's codes and the campaign's
+    names are the DBC's value table (the single source of truth for the frames)."""
+    from ecu.firmware import refspeed as fw
+    from ecu.floatref import refspeed as fl
+    from tools.campaign import SENSOR_FAULT_NAMES
+
+    sig = DB.get_message_by_name("ECU_DIAG").get_signal_by_name("SensorFault")
+    table = {int(k): str(v) for k, v in sig.choices.items()}
+    assert {k: v for k, v in SENSOR_FAULT_NAMES.items() if k} == {k: v for k, v in table.items() if k}
+    for mod in (fw, fl):
+        assert table[mod.FAULT_WHEEL_FRONT] == "WHEEL_SENSOR_FRONT"
+        assert table[mod.FAULT_WHEEL_REAR] == "WHEEL_SENSOR_REAR"
+        assert table[mod.FAULT_WHEELS_BOTH] == "WHEEL_SENSORS_BOTH"
+        assert table[mod.FAULT_ACCEL] == "ACCELEROMETER"
+        assert table[mod.FAULT_WHEEL_LOCKED] == "WHEEL_LOCKED"

@@ -101,6 +101,20 @@ def test_a_dead_wheel_sensor_is_found_after_the_dead_time(wheel, code):
     assert [o[3] for o in out] == faults  # the float twin decides alike
 
 
+def test_a_wheel_that_slows_into_a_lock_is_not_a_dead_sensor():
+    """A wheel that decelerates as a wheel does (0.5 m/s per period, below max_step) and
+    then stays locked while the ABS regulates is locked under regulation, not a dead sensor:
+    WHEEL_LOCKED after the same dead time, in both twins, and the estimate keeps the wheel."""
+    def locking(k, w):
+        w[1] = max(0.0, w[1] - 0.5 / R * max(0, k - 20)) if k >= 20 else w[1]
+        return w
+
+    out = both(_braking(20 + 60 + FRC.dead_periods + 5, wheels=locking))
+    faults = [o[2] for o in out]
+    assert set(faults) == {fw.FAULT_NONE, fw.FAULT_WHEEL_LOCKED}, set(faults)
+    assert [o[3] for o in out] == faults  # the float twin decides alike
+
+
 def test_a_noisy_wheel_sensor_is_found():
     rng = np.random.default_rng(1)
 
@@ -230,7 +244,8 @@ HELDOUT = Path(__file__).parent / "data" / "heldout"
 #: a grade reads as an accelerometer offset of g x grade (0.3..0.5 m/s^2, 15..25 x the sensor's):
 #: it integrates before the first probe, which the drift rule schedules for a sensor's offset
 #: (docs/ASSUMPTIONS.md, "Reference speed": known limit)
-GRADE_LIMIT = pytest.mark.xfail(strict=True, reason="a grade: the offset before the first probe")
+GRADE_LIMIT = pytest.mark.xfail(strict=True, reason="a grade: the offset before the first probe "
+                                "(vehicle_speed_error_rms 0.05-0.29)")
 HELDOUT_CASES = [
     "heldout-bias-dry-ice", "heldout-ice-35", "heldout-snow-25",
     pytest.param("heldout-wet-downhill", marks=GRADE_LIMIT),

@@ -61,3 +61,16 @@ def test_the_nominal_runs_raise_no_sensor_fault(short_toml):
     assert np.nanmax(trace.sensor_fault) == 0
     k = trace_kpis(trace, CAL.cutoff_speed)
     assert 0.0 < k["vehicle_speed_error_rms"] <= 0.02
+
+
+def test_wheels_locked_by_refused_commands_are_not_blamed_on_their_sensors(short_toml):
+    """`delay:1`: every valve command lands a period late and the plant refuses it (plain
+    braking, issue 10), so the wheels lock while the ECU regulates. They slowed as wheels do,
+    so the ECU names a wheel locked under regulation (WHEEL_LOCKED, 5), not a sensor (it named
+    WHEEL_SENSOR_REAR before), and hands back to plain braking."""
+    trace, k = faulted(short_toml, "delay:1")
+    codes = set(np.unique(trace.sensor_fault[np.isfinite(trace.sensor_fault)]))
+    assert codes == {0, 5}, codes
+    first = int(np.flatnonzero(trace.sensor_fault == 5)[0])
+    assert np.all(trace.mode[first + 1:-1] == FAILSAFE)
+    assert trace.meta["failsafe_entries"] == 1 and k["wheel_lock_s"] > 0.0

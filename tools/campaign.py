@@ -22,7 +22,7 @@ from tools.kpi import trace_kpis
 
 #: ECU_DIAG.SensorFault by code (dbc/abs.dbc's value table)
 SENSOR_FAULT_NAMES = {0: "-", 1: "WHEEL_SENSOR_FRONT", 2: "WHEEL_SENSOR_REAR", 3: "WHEEL_SENSORS_BOTH",
-                      4: "ACCELEROMETER"}
+                      4: "ACCELEROMETER", 5: "WHEEL_LOCKED"}
 #: Every row runs the firmware ECU, in memory as between the processes (`abs-sim run`'s default):
 #: the nominal row is `abs-sim simulate --scenario paper`.
 ECU = "fixed"

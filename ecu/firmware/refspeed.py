@@ -38,10 +38,15 @@ with N the periods since the last anchor, and a_c = a_raw / (1 + k g) - b.
 Plausibility (a real ECU's checks, issue 12 item 5), each latched until reset:
 a wheel reading below (1 - implausible_slip) v for dead_periods while v is
 above check_min and the ABS regulates (a dead sensor, one that dropped out;
-without ABS a wheel may lock), or whose surface
+without ABS a wheel may lock), if the reading fell into that band within
+jump_memory of a step larger than max_step (no wheel slows so; a dead
+edge-timed sensor's reading decays in a few periods), or whose surface
 speed jumps by more than max_step in one period too often (leaky counter:
 a noisy sensor) is dropped from v_w and named in `fault`; the node then
-hands the ECU to FAILSAFE (plain braking). An accelerometer whose raw output
+hands the ECU to FAILSAFE (plain braking). A wheel that slowed into the band
+as a wheel does (no such step) and stays there is locked under regulation:
+not its sensor but the modulator that does not answer (FAULT_WHEEL_LOCKED,
+latched; FAILSAFE as well, and the wheel stays in v_w). An accelerometer whose raw output
 has not changed for stuck_periods (its own noise moves it every sample) is
 stuck: the prediction then uses the last deceleration estimate, held, and
 raised by 0.05 m/s^2 per period while a wheel shows the car faster than the
@@ -72,6 +77,7 @@ from __future__ import annotations
 from ecu.firmware.qformat import HALF_Q16, Q8_SHIFT, Q15_SHIFT, Q16_SHIFT
 
 FAULT_NONE, FAULT_WHEEL_FRONT, FAULT_WHEEL_REAR, FAULT_WHEELS_BOTH, FAULT_ACCEL = 0, 1, 2, 3, 4
+FAULT_WHEEL_LOCKED = 5  # a wheel stays locked while the ABS regulates it: not its sensor
 Q8_FRAC = Q8_SHIFT  # fraction bits of accel_q8 and of the dv factor
 RAISE_Q8 = 50 << Q8_FRAC  # stuck fallback: the held acceleration rises 0.05 m/s^2 per period
 COUNT_MAX = 1 << 16  # the probe's period counters saturate here (328 s)
@@ -89,6 +95,10 @@ class RefSpeed:
         self.low_count = [0] * channels
         self.noisy_count = [0] * channels
         self.failed = [False] * channels
+        self.locked = [False] * channels  # latched: locked under regulation
+        self.in_band = [False] * channels  # the reading below (1 - implausible_slip) v
+        self.jumped = [False] * channels  # ... and it got there by a step no wheel makes
+        self.jump_recent = [0] * channels  # periods left of the memory of such a step
         self.probe_enabled = True  # False: a controller that cannot release a wheel (no window)
         self.reset()
 
@@ -100,6 +110,10 @@ class RefSpeed:
             self.low_count[i] = 0
             self.noisy_count[i] = 0
             self.failed[i] = False
+            self.locked[i] = False
+            self.in_band[i] = False
+            self.jumped[i] = False
+            self.jump_recent[i] = 0
         self.started = False
         self.v_ref_q16 = 0
         self.v_ref_raw = 0
@@ -133,15 +147,28 @@ class RefSpeed:
             self.prev_q16[i] = vw
             if step > rc.max_step_q16 or -step > rc.max_step_q16:  # not a physical wheel
                 self.noisy_count[i] += rc.noisy_up
+                if step < 0:
+                    self.jump_recent[i] = rc.jump_memory_periods
             elif self.noisy_count[i] > 0:
                 self.noisy_count[i] -= 1
             # R w < (1 - implausible_slip) v, in Q15: vw * 2^15 < v * keep_q15
-            if regulating and v >= rc.check_min_q16 and (vw << Q15_SHIFT) < v * rc.keep_q15:
+            band = (vw << Q15_SHIFT) < v * rc.keep_q15
+            if band and not self.in_band[i]:  # how the reading got there: a jump or a ramp
+                self.jumped[i] = self.jump_recent[i] > 0
+            if self.jump_recent[i] > 0:
+                self.jump_recent[i] -= 1
+            self.in_band[i] = band
+            if regulating and v >= rc.check_min_q16 and band:
                 self.low_count[i] += 1
             else:
                 self.low_count[i] = 0
-            if self.noisy_count[i] >= rc.noisy_limit or self.low_count[i] >= rc.dead_periods:
+            if self.noisy_count[i] >= rc.noisy_limit:
                 self.failed[i] = True
+            elif self.low_count[i] >= rc.dead_periods:
+                if self.jumped[i]:  # no wheel stops within a period: the sensor
+                    self.failed[i] = True
+                else:  # it slowed as a wheel does and stays locked under regulation
+                    self.locked[i] = True
 
     def step(self, wheel_raw, accel_raw: int, wheel_valid: bool, accel_valid: bool,
              regulating: bool = True) -> int:
@@ -232,6 +259,8 @@ class RefSpeed:
             self.fault = FAULT_WHEEL_FRONT
         elif rear:
             self.fault = FAULT_WHEEL_REAR
+        elif self.locked[0] or self.locked[self.channels - 1]:
+            self.fault = FAULT_WHEEL_LOCKED
         elif self.accel_stuck:
             self.fault = FAULT_ACCEL
         else:
@@ -301,8 +330,9 @@ class RefSpeed:
         return v
 
     def wheels_failed(self) -> bool:
-        """True once any wheel-speed sensor has been found implausible (latched)."""
+        """True once a wheel-speed sensor has been found implausible, or a wheel has stayed
+        locked under regulation (latched): the ABS cannot control with these wheels."""
         for i in range(self.channels):
-            if self.failed[i]:
+            if self.failed[i] or self.locked[i]:
                 return True
         return False

@@ -22,6 +22,7 @@ from __future__ import annotations
 from ecu.refspeed_calibration import DEFAULT_REFSPEED, GRAVITY, RefSpeedCalibration
 
 FAULT_NONE, FAULT_WHEEL_FRONT, FAULT_WHEEL_REAR, FAULT_WHEELS_BOTH, FAULT_ACCEL = 0, 1, 2, 3, 4
+FAULT_WHEEL_LOCKED = 5  # a wheel stays locked while the ABS regulates it: not its sensor
 RAISE = 0.05  # m/s^2 per period: the stuck fallback's held acceleration rises this much
 COUNT_MAX = 1 << 16  # the probe's period counters saturate here, as in the firmware
 
@@ -42,6 +43,10 @@ class FloatRefSpeed:
         self.low_count = [0] * n
         self.noisy_count = [0] * n
         self.failed = [False] * n
+        self.locked = [False] * n  # latched: locked under regulation (the modulator does not answer)
+        self.in_band = [False] * n  # the reading below (1 - implausible_slip) v
+        self.jumped = [False] * n  # ... and it got there by a step no wheel makes
+        self.jump_recent = [0] * n  # periods left of the memory of such a step
         self.started = False
         self.v_ref = 0.0
         self.accel_hat = 0.0
@@ -86,16 +91,27 @@ class FloatRefSpeed:
                 self.prev[i] = vw[i]
                 if abs(step) > rc.max_wheel_step:
                     self.noisy_count[i] += rc.noisy_up
+                    if step < 0.0:
+                        self.jump_recent[i] = round(rc.jump_memory / rc.period)
                 elif self.noisy_count[i] > 0:
                     self.noisy_count[i] -= 1
-                if (regulating and v >= rc.check_min_speed
-                        and vw[i] < (1.0 - rc.implausible_slip) * v):
+                band = vw[i] < (1.0 - rc.implausible_slip) * v
+                if band and not self.in_band[i]:  # how the reading got there: a jump or a ramp
+                    self.jumped[i] = self.jump_recent[i] > 0
+                if self.jump_recent[i] > 0:
+                    self.jump_recent[i] -= 1
+                self.in_band[i] = band
+                if regulating and v >= rc.check_min_speed and band:
                     self.low_count[i] += 1
                 else:
                     self.low_count[i] = 0
-                if (self.noisy_count[i] >= rc.noisy_limit
-                        or self.low_count[i] >= round(rc.dead_time / rc.period)):
+                if self.noisy_count[i] >= rc.noisy_limit:
                     self.failed[i] = True
+                elif self.low_count[i] >= round(rc.dead_time / rc.period):
+                    if self.jumped[i]:  # no wheel stops within a period: the sensor
+                        self.failed[i] = True
+                    else:  # it slowed as a wheel does and stays locked under regulation
+                        self.locked[i] = True
         sample = accel if accel_raw is None else accel_raw
         if accel_valid and not self.accel_stuck:
             if sample == self.last_accel:
@@ -138,8 +154,8 @@ class FloatRefSpeed:
         self.v_ref = max(v_new, 0.0)
         front, rear = self.failed[0], self.failed[-1]
         self.fault = (FAULT_WHEELS_BOTH if front and rear else FAULT_WHEEL_FRONT if front
-                      else FAULT_WHEEL_REAR if rear else FAULT_ACCEL if self.accel_stuck
-                      else FAULT_NONE)
+                      else FAULT_WHEEL_REAR if rear else FAULT_WHEEL_LOCKED if any(self.locked)
+                      else FAULT_ACCEL if self.accel_stuck else FAULT_NONE)
         return self.v_ref
 
     def _probe(self, v: float, dv: float, vw: list) -> float:
@@ -186,5 +202,6 @@ class FloatRefSpeed:
         return v
 
     def wheels_failed(self) -> bool:
-        """True once any wheel-speed sensor has been found implausible (latched)."""
-        return any(self.failed)
+        """True once a wheel-speed sensor has been found implausible, or a wheel has stayed
+        locked under regulation (latched): the ABS cannot control with these wheels."""
+        return any(self.failed) or any(self.locked)

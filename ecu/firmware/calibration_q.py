@@ -213,6 +213,7 @@ class PeakCalibration:
     d_floor_q15: int
     g_max_q15: int
     gain_tol_q15: int  # K_b's uncertainty: N is shrunk by this x |N of the torque term|
+    inertia_tol_q15: int  # I's: and by this x |N of the inertia term|
     tol_mu_q15: int  # ... while mu_veh's slow mean is below this
     step_q15: int  # KAPPA T H
     s_min_q15: int
@@ -254,6 +255,7 @@ def derive_peak(cal: OdafncCalibration = DEFAULT_CALIBRATION) -> PeakCalibration
         d_floor_q15=_q(ps.D_FLOOR, Q15),
         g_max_q15=_q(ps.G_MAX, Q15),
         gain_tol_q15=_q(ps.GAIN_TOL, Q15),
+        inertia_tol_q15=_q(ps.INERTIA_TOL, Q15),
         tol_mu_q15=_q(ps.TOL_MU, Q15),
         step_q15=_q(ps.KAPPA * t * ps.DITHER_HALF, Q15),
         s_min_q15=_q(ps.S_MIN, Q15),

@@ -5,7 +5,8 @@ wheel dynamics (15) with P_hat one cycle back, where the edge-timed wheel
 reading's difference stands; running means over BOX cycles; block means over
 the settled part of each dither half period; the second differences that
 cancel linear drifts; the slope by least squares with forgetting; on low
-grip N shrunk by the brake gain's tolerance on the torque term's own sum; the
+grip N shrunk by the brake gain's and the inertia's tolerances on the torque
+and inertia terms' own sums; the
 elasticity g; peak seeking on ln s_hat; the first seed (kept where the slope
 says climb) and the re-seeds on a surface change at Burckhardt's prior of
 mu_veh = a / g; the floor s_hat >= that prior; the gate on the tracking
@@ -44,8 +45,9 @@ Scaling and overflow (H = DITHER_HALF = 20, SKIP = 4, BOX = 4 at the default):
   < 2^23; N = 2 F_j - F_{j-1} - F_{j+1} < 2^25, D < 2^22, and with forgetting
   l < 1 (sum of l^i < 1 / (1 - l) = 3.5 at the default) the sums stay below
   2^27 and 2^24; saturated there.
-* the gain tolerance: num_p as num (< 2^27, saturated); tol = |num_p| x
-  gain_tol_q15 >> 15 < 2^27; num shrunk by tol towards 0 stays within +-2^27.
+* the gain tolerance: num_p as num (< 2^27, saturated), num - num_p < 2^28;
+  tol = (|num_p| gain_tol_q15 + |num - num_p| inertia_tol_q15) >> 15 < 2^28
+  (products < 2^43); num shrunk by tol towards 0 stays within +-2^27.
 * g_q15 = (num * s_j << 15) // (den * f_j): num * s_j < 2^47, shifted < 2^62
   (int64); den * f_j < 2^47. Floor division of integers only.
 * s_hat += (s_hat * g_q15 * step_q15) >> 30, |g| <= 0.5, step = KAPPA T H:
@@ -211,11 +213,14 @@ class PeakSlip:
         # den > D_FLOOR s_j: in sums, den (2 H Q15) against d_floor_q15 x s1 (H Q15) x 2
         if f1 <= 0 or (self.den[ch] << Q15_SHIFT) <= 2 * pc.d_floor_q15 * s1:
             return
-        # K_b known to gain_tol on low grip: only N beyond gain_tol |N of the torque term| (Q15)
+        # K_b and I known to gain_tol, inertia_tol on low grip: only N beyond gain_tol |N_P| +
+        # inertia_tol |N_I| (N_P: the torque term's sum, N_I = N - N_P the inertia term's; Q15)
         num = self.num[ch]
         if self.mu_slow_q15 < pc.tol_mu_q15:
             np_abs = self.num_p[ch] if self.num_p[ch] > 0 else -self.num_p[ch]
-            tol = (np_abs * pc.gain_tol_q15) >> Q15_SHIFT
+            ni = num - self.num_p[ch]
+            ni_abs = ni if ni > 0 else -ni
+            tol = (np_abs * pc.gain_tol_q15 + ni_abs * pc.inertia_tol_q15) >> Q15_SHIFT
             num = num - tol if num > tol else num + tol if num < -tol else 0
         g = ((num * s1) << Q15_SHIFT) // (self.den[ch] * f1)
         g = sat(g, -pc.g_max_q15, pc.g_max_q15)

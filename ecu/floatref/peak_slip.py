@@ -30,12 +30,14 @@ what the ECU has, per wheel and cycle k (period T):
    sum l^i sigma D, sigma = the dither sign of block j. Normalised, g = c1 s_j / F_j is
    the elasticity d ln F / d ln s: positive left of the peak, negative right
    of it, 0 at the peak (the dmu/dslip sign of a peak-seeking ABS).
-   The brake gain K_b in F is the ECU's calibration, and the net N is only
-   2-5 % of the brake-torque term's second difference N_P (it cancels the
-   inertia term's; measured on custom-split and ice): a K_b 10 % below the
-   car's reads as a climb of 0.1 N_P. So on low grip (mu_veh's slow mean
-   below TOL_MU), where the true slope is the smallest, N counts only beyond
-   GAIN_TOL |N_P| (the sums with forgetting: N shrunk towards 0 by that).
+   The brake gain K_b and the wheel's inertia I in F are the ECU's
+   calibration, and the net N is only 2-5 % of the brake-torque term's
+   second difference N_P, which cancels the inertia term's N_I = N - N_P
+   (measured on custom-split and ice): a K_b 10 % below the car's reads as
+   a climb of 0.1 N_P, an I 10 % above the car's as one of about 0.1 N_I.
+   So on low grip (mu_veh's slow mean below TOL_MU), where the true slope is
+   the smallest, N counts only beyond GAIN_TOL |N_P| + INERTIA_TOL |N_I| (the
+   sums with forgetting: N shrunk towards 0 by that).
 3. Peak seeking: d ln s_hat / dt = KAPPA sat(g, +-G_MAX) (Euler, once per
    block: s_hat <- s_hat (1 + KAPPA T H g)), s_hat clamped to
    [S_MIN, S_MAX]. It starts at S_START, is seeded at the prior s0(mu) of
@@ -104,6 +106,7 @@ LAG = 12  # cycles from a dither switch to the start of its window (the slip's r
 D_FLOOR = 1.0e-4  # the slip excursion sum D below this (relative to s_hat): no slope yet
 TOL_MU = 0.5  # ... on low grip only (mu_veh's slow mean below this)
 GAIN_TOL = 0.2  # the brake gain K_b is known to +-this (pad friction): the slope's N is shrunk by it
+INERTIA_TOL = 0.2  # and the wheel's inertia I to +-this (rim and tyre): the inertia term's part
 
 
 def prior_slip(mu: float) -> float:
@@ -224,7 +227,8 @@ class PeakSlip:
             # K_b is known to GAIN_TOL: the brake-torque term's part of N is that uncertain, and
             # on low grip it cancels an inertia term 20 x the net: only N beyond it counts
             num = self.num[ch]
-            tol = GAIN_TOL * abs(self.num_p[ch]) if self.mu_slow < TOL_MU else 0.0
+            tol = (GAIN_TOL * abs(self.num_p[ch]) + INERTIA_TOL * abs(num - self.num_p[ch])
+                   if self.mu_slow < TOL_MU else 0.0)
             num = num - tol if num > tol else num + tol if num < -tol else 0.0
             g = num / self.den[ch] * s1 / f1
             g = max(-G_MAX, min(G_MAX, g))

@@ -27,7 +27,8 @@ Constants come from ecu/firmware/calibration_q.py `derive_peak` (PeakCalibration
 | running sums      | sum_f, sum_s  | N, -         | sum of BOX Q2 / Q15 values      |
 | block sums        | acc_s, acc_f  | -, N         | sum of H - SKIP Q15 / Q2 running means |
 | N, D sums         | num, den      | N, -         | 2 x block sums (Q2, Q15), forgetting Q15 |
-| N of K_b P alone  | num_p         | N            | as num (the brake-torque term, Q2) |
+| N_P: K_b P alone  | num_p         | N            | as num (the brake-torque term, Q2) |
+| N_I: I dw/dt      | num - num_p   | N            | as num (the inertia term)       |
 | g (elasticity)    | g_q15         | -            | Q15, clamped to +-g_max_q15     |
 
 Scaling and overflow (H = DITHER_HALF = 20, SKIP = 4, BOX = 4 at the default):

@@ -105,7 +105,7 @@ SKIP = 4  # cycles at the start of each block's window left out (the slip's tran
 LAG = 12  # cycles from a dither switch to the start of its window (the slip's response)
 D_FLOOR = 1.0e-4  # the slip excursion sum D below this (relative to s_hat): no slope yet
 TOL_MU = 0.5  # ... on low grip only (mu_veh's slow mean below this)
-GAIN_TOL = 0.2  # the brake gain K_b is known to +-this (pad friction): the slope's N is shrunk by it
+GAIN_TOL = 0.2  # the brake gain K_b is known to +-this (pad friction): N is shrunk by it
 INERTIA_TOL = 0.2  # and the wheel's inertia I to +-this (rim and tyre): the inertia term's part
 
 
@@ -140,12 +140,14 @@ class PeakSlip:
         self.w_prev = [None] * n
         self.s_prev = [0.0] * n
         self.p_prev = [0.0] * n
-        self.acc = [[0.0, 0.0, 0, True, 0.0] for _ in range(n)]  # block sums of s, F; count; gated in; torque
-        self.blocks = [[] for _ in range(n)]  # the last three blocks: (mean s, mean F, sign) or None
+        # block sums of s and F, count, all gated in, sum of the torque term
+        self.acc = [[0.0, 0.0, 0, True, 0.0] for _ in range(n)]
+        # the last three blocks: (mean s, mean F, sign, mean torque term) or None
+        self.blocks = [[] for _ in range(n)]
         self.num = [0.0] * n  # sum l^i sigma N
         self.num_p = [0.0] * n  # sum l^i sigma N of the brake-torque term alone
         self.den = [0.0] * n  # sum l^i sigma D
-        self.ring = [[] for _ in range(n)]  # the last BOX (force, slip) samples, oldest first
+        self.ring = [[] for _ in range(n)]  # the last BOX (force, slip, torque term), oldest first
         self.mu_slow = 0.0
         self.settled = 0
         self.seeded = False
@@ -212,8 +214,8 @@ class PeakSlip:
         acc = self.acc[ch]
         blocks = self.blocks[ch]
         good = acc[3] and acc[2] == DITHER_HALF - SKIP
-        blocks.append((acc[0] / acc[2], acc[1] / acc[2], self.sign(ch, self.k - LAG - 1), acc[4] / acc[2])
-                      if good else None)
+        blocks.append((acc[0] / acc[2], acc[1] / acc[2], self.sign(ch, self.k - LAG - 1),
+                       acc[4] / acc[2]) if good else None)
         if len(blocks) > 3:
             blocks.pop(0)
         self.acc[ch] = [0.0, 0.0, 0, True, 0.0]
@@ -224,8 +226,9 @@ class PeakSlip:
         self.num_p[ch] = self.lam * self.num_p[ch] + sg * (p1 - 0.5 * (p0 + p2))
         self.den[ch] = self.lam * self.den[ch] + sg * (s1 - 0.5 * (s0 + s2))
         if self.den[ch] > D_FLOOR * s1 and f1 > 0.0:
-            # K_b is known to GAIN_TOL: the brake-torque term's part of N is that uncertain, and
-            # on low grip it cancels an inertia term 20 x the net: only N beyond it counts
+            # K_b and I are known to GAIN_TOL and INERTIA_TOL: the brake-torque and inertia terms'
+            # parts of N are that uncertain, and on low grip they cancel to a twentieth: only N
+            # beyond that counts
             num = self.num[ch]
             tol = (GAIN_TOL * abs(self.num_p[ch]) + INERTIA_TOL * abs(num - self.num_p[ch])
                    if self.mu_slow < TOL_MU else 0.0)

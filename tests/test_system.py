@@ -349,6 +349,42 @@ def _assert_trace_equals_simulate(result: dict, scenario: str) -> None:
         assert got.meta[key] == sim.meta[key], key
 
 
+class _Held(Exception):
+    """Raised by the test's SIGINT handler: the signal the launcher held during a fork."""
+
+
+def test_a_signal_held_during_a_fork_leaves_the_child_known(monkeypatch):
+    """A Ctrl-C that lands while Children.start forks is held back and delivered when the
+    signal mask is restored: the child must already be in `procs` then, or stop_all never
+    ends it and it dies of the launcher's death signal after the launcher's last line (the
+    hub's PORT line into a closed pipe: a BrokenPipeError traceback after "abs-sim:
+    interrupted", 2 in 5 rounds of seven Ctrl-Cs at 0.6-1.2 s under load before the fix)."""
+    import tools.launcher as launcher
+
+    real = subprocess.Popen
+
+    def popen(*a, **kw):
+        proc = real(*a, **kw)
+        os.kill(os.getpid(), signal.SIGINT)  # pending: start() holds SIGINT during the fork
+        return proc
+
+    def handler(signum, frame):
+        raise _Held
+
+    children = Children()
+    previous = signal.signal(signal.SIGINT, handler)
+    monkeypatch.setattr(launcher.subprocess, "Popen", popen)
+    try:
+        with pytest.raises(_Held):
+            children.start("sleeper", ["timeit", "-n", "1", "import time; time.sleep(30)"])
+        assert [n for n, _ in children.procs] == ["sleeper"]
+        children.stop_all()
+        _assert_all_gone(children)
+    finally:
+        signal.signal(signal.SIGINT, previous)
+        _cleanup_children(children)
+
+
 def test_timeout_stops_every_process(launcher_tmp):
     children = Children()
     t0 = time.monotonic()

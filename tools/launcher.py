@@ -140,6 +140,10 @@ class Children:
         held = signal.pthread_sigmask(signal.SIG_BLOCK, _HELD)
         try:
             proc = subprocess.Popen(cmd, preexec_fn=preexec, **kw)
+            # known to stop_all before a held signal lands (at the unmask below): else a Ctrl-C
+            # held during this fork left the child out of the shutdown, to die of the launcher's
+            # death signal after the launcher's last line, writing to a closed pipe
+            self.procs.append((name, proc))
             if w is not None:
                 from dbc.secoc import send_key
 
@@ -149,7 +153,6 @@ class Children:
             for fd in (r, w):
                 if fd is not None:
                     os.close(fd)
-        self.procs.append((name, proc))
         return proc
 
     def early_exit(self, *except_names: str) -> tuple[str, int] | None:

@@ -365,7 +365,10 @@ def test_a_signal_held_during_a_fork_leaves_the_child_known(monkeypatch):
 
     def popen(*a, **kw):
         proc = real(*a, **kw)
-        os.kill(os.getpid(), signal.SIGINT)  # pending: start() holds SIGINT during the fork
+        # pending on this thread, which start() has SIGINT blocked on during the fork (to this
+        # thread, not the process: a test worker has other threads, which would take it; the
+        # launcher has none)
+        signal.pthread_kill(threading.get_ident(), signal.SIGINT)
         return proc
 
     def handler(signum, frame):

@@ -34,7 +34,7 @@ what the ECU has, per wheel and cycle k (period T):
    calibration, and the net N is only 2-5 % of the brake-torque term's
    second difference N_P, which cancels the inertia term's N_I = N - N_P
    (measured on custom-split and ice): a K_b 10 % below the car's reads as
-   a climb of 0.1 N_P, an I 10 % above the car's as one of about 0.1 N_I.
+   a climb of about 0.1 |N_P|, an I 10 % above the car's as one of 0.1 N_I.
    So on low grip (mu_veh's slow mean below TOL_MU), where the true slope is
    the smallest, N counts only beyond GAIN_TOL |N_P| + INERTIA_TOL |N_I| (the
    sums with forgetting: N shrunk towards 0 by that).

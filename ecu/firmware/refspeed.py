@@ -165,7 +165,7 @@ class RefSpeed:
             if self.noisy_count[i] >= rc.noisy_limit:
                 self.failed[i] = True
             elif self.low_count[i] >= rc.dead_periods:
-                if self.jumped[i]:  # no wheel stops within a period: the sensor
+                if self.jumped[i]:  # it fell as no wheel can: the sensor
                     self.failed[i] = True
                 else:  # it slowed as a wheel does and stays locked under regulation
                     self.locked[i] = True

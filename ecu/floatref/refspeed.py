@@ -43,7 +43,7 @@ class FloatRefSpeed:
         self.low_count = [0] * n
         self.noisy_count = [0] * n
         self.failed = [False] * n
-        self.locked = [False] * n  # latched: locked under regulation (the modulator does not answer)
+        self.locked = [False] * n  # latched: locked under regulation (no answer to the valves)
         self.in_band = [False] * n  # the reading below (1 - implausible_slip) v
         self.jumped = [False] * n  # ... and it got there by a step no wheel makes
         self.jump_recent = [0] * n  # periods left of the memory of such a step
@@ -108,7 +108,7 @@ class FloatRefSpeed:
                 if self.noisy_count[i] >= rc.noisy_limit:
                     self.failed[i] = True
                 elif self.low_count[i] >= round(rc.dead_time / rc.period):
-                    if self.jumped[i]:  # no wheel stops within a period: the sensor
+                    if self.jumped[i]:  # it fell as no wheel can: the sensor
                         self.failed[i] = True
                     else:  # it slowed as a wheel does and stays locked under regulation
                         self.locked[i] = True

@@ -161,11 +161,12 @@ class FloatRefSpeedRaw:
         self.v_ref_raw = self.accel_raw = self.decel_raw = self.fault = 0
 
     def step(self, wheel_raw, accel_raw: int, wheel_valid: bool, accel_valid: bool,
-             regulating: bool = True) -> int:
+             regulating: bool = True, released: bool = False) -> int:
         """One period; the estimate in raw 0.01 m/s."""
         e = self.est
         e.step(tuple(s.to_phys(w) for s, w in zip(self._wheel, wheel_raw)),
-               self._accel.to_phys(accel_raw), wheel_valid, accel_valid, accel_raw, regulating)
+               self._accel.to_phys(accel_raw), wheel_valid, accel_valid, accel_raw, regulating,
+               released)
         self.v_ref_raw = self._speed.to_raw(e.v_ref)
         self.accel_raw = self._accel_est.to_raw(e.accel_hat)
         self.decel_raw = -self.accel_raw
@@ -246,6 +247,10 @@ class EcuNode:
         self.deadline_misses = 0
         self.failsafe_entries = 0
         self.last_mode = fw_modes.STANDBY
+        # the STANDBY threshold in raw BRAKE_DEMAND: below it the driver's brake is released,
+        # and the reference speed learns its offset (ecu/firmware/refspeed.py `_roll`)
+        self.min_demand_raw = message_signals("BRAKE_DEMAND")["BrakeDemand"].to_raw_si(
+            cal.min_brake_demand)
         self.kind = kind
         self.theta_initial = self.theta_si()
 
@@ -322,12 +327,13 @@ class EcuNode:
                [rx.raw("REFERENCE_SLIP", "RefSlipFront"), rx.raw("REFERENCE_SLIP", "RefSlipRear")])
         # the vehicle speed: the ECU's estimate (issue 12); a sensor it finds implausible: FAILSAFE
         est = self.ctrl.refspeed
+        demand = rx.raw("BRAKE_DEMAND", "BrakeDemand")
+        released = bool(valid & fw_modes.VALID_BRAKE_DEMAND) and demand < self.min_demand_raw
         est.step(wheel, rx.raw("LONG_ACCEL", "LongAccel"), bool(valid & fw_modes.VALID_WHEEL_SPEED),
-                 bool(valid & fw_modes.VALID_ACCEL), self.last_mode == fw_modes.ACTIVE)
+                 bool(valid & fw_modes.VALID_ACCEL), self.last_mode == fw_modes.ACTIVE, released)
         if est.wheels_failed():
             valid &= ~fw_modes.VALID_WHEEL_SPEED
-        o = self.ctrl.step(self.tick, wheel, est.v_ref_raw, ref,
-                           rx.raw("BRAKE_DEMAND", "BrakeDemand"), valid)
+        o = self.ctrl.step(self.tick, wheel, est.v_ref_raw, ref, demand, valid)
         o.v_ref_raw, o.accel_ref_raw, o.sensor_fault = est.v_ref_raw, est.accel_raw, est.fault
         if self.onboard:
             y_m, s_hat = self.ctrl.onboard_reference()

@@ -78,6 +78,13 @@ class RefSpeedCalibration:
     probe_tol: float = 0.01
     bias_shift: int = 1  # the offset estimate moves 1/2^1 of each window's measured offset
     bias_max: float = 1.0  # m/s^2: the learnt offset is kept within +-this (a 10 % grade)
+    # -- the offset learnt while the car rolls before a stop (docs/ASSUMPTIONS.md "Reference
+    # speed"): with the brake released and the wheels together (all roll at the car's speed)
+    # the accelerometer's integral against the wheels' speed change is its offset, the grade
+    # included (a car held at constant speed on a grade reads g sin(grade))
+    roll_min: float = 0.5  # s: the window's offset replaces the estimate from this long on
+    roll_max: float = 4.0  # s: then a new window starts (the last offset kept meanwhile)
+    roll_agree: float = 0.01  # every wheel within this part of the fastest: all roll free
 
 
 DEFAULT_REFSPEED = RefSpeedCalibration()
@@ -121,6 +128,9 @@ class FixedRefSpeedCalibration:
     probe_tol_q15: int
     bias_shift: int
     bias_max_q8: int
+    roll_min_periods: int
+    roll_max_periods: int
+    roll_agree_q15: int  # 1 - roll_agree in Q15
 
 
 def derive(rc: RefSpeedCalibration = DEFAULT_REFSPEED) -> FixedRefSpeedCalibration:
@@ -158,4 +168,7 @@ def derive(rc: RefSpeedCalibration = DEFAULT_REFSPEED) -> FixedRefSpeedCalibrati
         probe_tol_q15=round(rc.probe_tol * Q15),
         bias_shift=rc.bias_shift,
         bias_max_q8=round(rc.bias_max / lsb_a * Q8),
+        roll_min_periods=round(rc.roll_min / rc.period),
+        roll_max_periods=round(rc.roll_max / rc.period),
+        roll_agree_q15=round((1.0 - rc.roll_agree) * Q15),
     )

@@ -134,7 +134,7 @@ def run(args, bus, key: bytes | None = None) -> dict:
     end_id = codec.by_name[END_OF_CYCLE].frame_id
     link = BusLink(args.fault, args.seed, codec.db, args.period, args.bitrate)
     sent: dict[int, int] = {}
-    n_max = int(round(args.max_time / args.period))
+    n_max = int(round(args.max_time / args.period)) + node.cruise_periods  # max_time from t = 0
     missed = 0
     missed_last = False
     misses_in_row = 0

@@ -13,6 +13,14 @@ closed, plain braking, as a real hydraulic unit fails; such periods are
 counted. The same object runs in `abs-sim simulate` (frames in memory) and
 in `python -m plant` (frames on a bus).
 
+A scenario's `cruise_s` puts that much driving before the stop: the periods
+from t = -cruise to 0 hold the car at v0 with the brake released (a drive
+force balances the grade: the wheels roll at v0 and the accelerometer reads
+g sin(grade) plus its bias and noise), x runs from -v0 cruise to 0, and no
+PLANT_TRUTH_B goes out (its unsigned SimTime and Distance count from the
+brake application at t = 0). The plant's dynamics start at t = 0 with the
+driver's full demand.
+
 `ideal` and `actuator` are the two bounds, run without an ECU: `ideal` puts
 both wheels on the reference slip from t = 0 (the tyre-only limit);
 `actuator` (`--controller ideal-actuator`) gives every wheel full build
@@ -24,6 +32,7 @@ as the ECU's hand-back to plain braking does.
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 from dbc.codec import Codec
 from dbc.rx import ACCEPTED, RxValidator
@@ -73,8 +82,13 @@ class PlantNode:
         self.actuator = actuator
         self.lock_below = lock_below
         self.tracking_from: list[float | None] = [None, None]  # actuator: switch time per wheel, s
+        self.period = period
         self.state = self.plant.initial_state(scenario.v0)
-        self.out = self.plant.outputs(self.state)
+        self.cruise_periods = int(round(scenario.cruise / period))
+        if self.cruise_periods:  # driving before the stop: t and x count up to 0 at the brake
+            t0 = -self.cruise_periods * period
+            self.state = replace(self.state, t=t0, x=scenario.v0 * t0)
+        self.out = self._outputs(self.state)
         params = self.plant.params
         self.sensors = Sensors(scenario.sensor_params(), params.wheel_radius, self.out.omega,
                                params.grade, period, tuple(sensor_faults))
@@ -83,7 +97,8 @@ class PlantNode:
         self.sensor_fault = 0  # ECU_DIAG.SensorFault
         self.k = 0
         self.y_m = 0.0
-        self.brake_demand = 1.0  # full braking from t = 0 (the paper's scenario)
+        self.demand = 1.0  # full braking from t = 0 (the paper's scenario)
+        self.brake_demand = 0.0 if self.cruising else self.demand
         self.rows: list[tuple] = []
         self.fallback_periods = 0
         self.valve_commands = 0  # VALVE_CMD frames accepted (0 at the end: the ECU never answered)
@@ -103,6 +118,16 @@ class PlantNode:
         self.sig = {name: message_signals(name, self.codec.db) for name in SIGNALS}
         self.mode = 0
         self.stopped = False
+
+    @property
+    def cruising(self) -> bool:
+        """True in the periods before the brake application (t < 0: `cruise_s`)."""
+        return self.out.t < -0.5 * self.period
+
+    def _outputs(self, state):
+        """The plant's outputs; while cruising the car holds its speed (acceleration 0)."""
+        out = self.plant.outputs(state)
+        return replace(out, accel=0.0) if state.t < -0.5 * self.period else out
 
     def outgoing(self) -> list:
         """The frames of period k, WHEEL_SPEEDS last."""
@@ -128,11 +153,12 @@ class PlantNode:
                 "PressureRear": a["PressureRear"].to_raw_si(o.pressure[1]),
                 "SlipFront": a["SlipFront"].to_raw_si(o.slip[0]),
                 "SlipRear": a["SlipRear"].to_raw_si(o.slip[1])}, scaling=False))
-            frames.append(enc("PLANT_TRUTH_B", {
-                "Distance": b["Distance"].to_raw_si(o.x),
-                "SimTime": b["SimTime"].to_raw_si(o.t),
-                "Surface": b["Surface"].clamp(o.surface_index),
-                "ValveFallback": int(self.in_fallback)}, scaling=False))
+            if not self.cruising:  # SimTime and Distance count from the brake application
+                frames.append(enc("PLANT_TRUTH_B", {
+                    "Distance": b["Distance"].to_raw_si(o.x),
+                    "SimTime": b["SimTime"].to_raw_si(o.t),
+                    "Surface": b["Surface"].clamp(o.surface_index),
+                    "ValveFallback": int(self.in_fallback)}, scaling=False))
         c = sig["PLANT_TRUTH_C"]
         frames.append(enc("PLANT_TRUTH_C", {
             "VehicleSpeed": c["VehicleSpeed"].to_raw_si(o.v),
@@ -238,6 +264,8 @@ class PlantNode:
         """Record period k and step the plant; False once the vehicle has stopped."""
         inputs = inputs or self.valve_inputs()
         o = self.out
+        if self.cruising:
+            return self._cruise(inputs)
         if self.ideal or self.actuator:
             mode = int(o.v >= self.lock_below)
         else:  # the ECU's mode as its ECU_DIAG said; none (0) once that has timed out
@@ -252,6 +280,28 @@ class PlantNode:
         if self.out.v < STOP_SPEED:
             self.stopped = True
         return not self.stopped
+
+    def _cruise(self, inputs: PlantInputs) -> bool:
+        """One period of the drive before the stop: recorded, then the car moved on at v0
+        (wheels rolling, brake released: the valve command changes nothing), the sensors
+        advanced; at t = 0 the driver brakes."""
+        o = self.out
+        mode = 0 if (self.ideal or self.actuator or not self.rx.valid("ECU_DIAG", o.t)) \
+            else self.mode
+        self.rows.append((o.t, o.v, o.x, *o.omega, *o.slip, self.y_m, self.y_m, *self.u,
+                          *o.pressure, *inputs.duty_build, mode, o.surface_index,
+                          *inputs.duty_dump, *self.theta_norm, *self.observer_error,
+                          *self._estimates()))
+        s = self.state
+        t, x = s.t + self.period, s.x + s.v * self.period
+        if t > -0.5 * self.period:  # the brake application: the stop's t = 0, x = 0
+            t, x = 0.0, 0.0
+            self.brake_demand = self.demand
+        self.state = replace(s, t=t, x=x)
+        self.out = self._outputs(self.state)
+        self.sensors.advance(o.t, o.omega, self.out.omega, o.v, self.out.v)
+        self.k += 1
+        return True
 
     def final_row(self) -> tuple:
         """The sample after the last period (the stop)."""

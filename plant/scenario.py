@@ -42,11 +42,12 @@ SENSOR_KEYS: dict[str, tuple[str, float, tuple[float, float], bool]] = {
     "pitch_time_constant_s": ("pitch_time_constant", 1.0, (0.0, 2.0), False),
     "seed": ("seed", 1, (0, 2**31 - 1), True),
 }
-_TOP_KEYS = ("name", "v0", "mass_kg", *VEHICLE_KEYS, "sensors", "segment")
+_TOP_KEYS = ("name", "v0", "mass_kg", "cruise_s", *VEHICLE_KEYS, "sensors", "segment")
 _SEGMENT_KEYS = ("surface", "mu0", "png", "locked_ratio", "optimal_slip", "duration")
 _V0_MAX = 70.0  # m/s
 _MASS_RANGE = (300.0, 5000.0)  # kg
 _MU0_MAX = 2.0
+_CRUISE_MAX = 60.0  # s
 
 
 class ScenarioError(ValueError):
@@ -74,6 +75,9 @@ class Scenario:
     segments: tuple[Segment, ...]
     vehicle: tuple[tuple[str, float], ...] = ()
     sensors: tuple[tuple[str, float], ...] = ()  # (SensorParams field, SI value): [sensors]
+    # s driven at v0 with the brake released before the driver brakes at t = 0 (the run's
+    # trace starts at t = -cruise): the wheels roll free and the accelerometer reads the grade
+    cruise: float = 0.0
 
     def sensor_params(self) -> SensorParams:
         """The sensors of this run: the defaults with this scenario's [sensors] keys."""
@@ -190,6 +194,9 @@ def parse_scenario(data: dict, source: str) -> Scenario:
     if not isinstance(name, str) or not name:
         raise _fail(source, "name", f"must be a non-empty string, got {name!r}")
     v0 = _positive(data["v0"], "v0", source, upper=_V0_MAX)
+    cruise = _number(data.get("cruise_s", 0.0), "cruise_s", source)
+    if not 0.0 <= cruise <= _CRUISE_MAX:
+        raise _fail(source, "cruise_s", f"must be in [0, {_CRUISE_MAX:g}], got {cruise!r}")
     mass = _number(data.get("mass_kg", DEFAULT_PARAMS.mass_kg), "mass_kg", source)
     lo, hi = _MASS_RANGE
     if not lo <= mass <= hi:
@@ -222,7 +229,7 @@ def parse_scenario(data: dict, source: str) -> Scenario:
         raise _fail(source, "segment", "must be a non-empty list of [[segment]] tables")
     n = len(tables)
     segments = tuple(_segment(t, i, i == n - 1, source) for i, t in enumerate(tables))
-    return Scenario(name, v0, mass, segments, tuple(vehicle), tuple(sensors))
+    return Scenario(name, v0, mass, segments, tuple(vehicle), tuple(sensors), cruise)
 
 
 def _builtin_dir():

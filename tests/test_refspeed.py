@@ -239,6 +239,52 @@ def test_the_probe_window_reanchors_the_reference_and_learns_the_offset(bias):
         assert abs(v_est - v) <= max(0.03 * v, 0.1), (v, v_est)
 
 
+def _roll_loop(est, step, offset: float, spread: float = 0.0, released: bool = True,
+               seconds: float = 1.5, v: float = 25.0):
+    """A car held at v (a drive force balancing a grade: the accelerometer reads `offset`
+    plus noise), the wheels rolling at v (the rear `spread` slower), the brake released."""
+    rng = np.random.default_rng(5)
+    for _ in range(round(seconds / T)):
+        w = [v / R * (1.0 + 1e-4 * rng.standard_normal()), v * (1.0 - spread) / R]
+        step(est, [scaling.encode_wheel_speed(x) for x in w],
+             scaling.encode_accel(offset + 0.05 * rng.standard_normal()), released)
+
+
+def _fw_roll(est, wheel, accel, released):
+    est.step(wheel, accel, True, True, False, released)
+
+
+def _float_roll(est, wheel, accel, released):
+    est.step([w * scaling.WHEEL_SPEED_LSB for w in wheel], accel * scaling.ACCEL_LSB, True, True,
+             accel, False, released)
+
+
+@pytest.mark.parametrize("offset", [0.49, -0.39, 0.02])  # 5 % down/4 % uphill, the sensor's own
+def test_the_rolling_window_learns_the_offset_before_the_stop(offset):
+    """With the brake released and the wheels together the offset (a grade included) is the
+    accelerometer's mean less the wheels' speed change: learnt by both twins alike within
+    1.5 s, to 0.02 m/s^2."""
+    f, g = fw.RefSpeed(FRC), FloatRefSpeed(RC)
+    _roll_loop(f, _fw_roll, offset)
+    _roll_loop(g, _float_roll, offset)
+    learnt_f = f.bias_q8 / Q8 * scaling.ACCEL_LSB
+    assert abs(learnt_f - offset) <= 0.02, learnt_f
+    assert abs(g.bias - offset) <= 0.02, g.bias
+    assert abs(learnt_f - g.bias) <= 0.002, (learnt_f, g.bias)
+
+
+@pytest.mark.parametrize("case", ["braking", "short", "apart"])
+def test_the_rolling_window_learns_nothing_when_the_wheels_may_not_roll_at_the_car_speed(case):
+    """No offset from a window with the brake applied, one shorter than roll_min (0.5 s), or
+    with a wheel 2 % off the other (a driven wheel that spins, a braked one that slips)."""
+    kw = {"braking": {"released": False}, "short": {"seconds": 0.45},
+          "apart": {"spread": 0.02}}[case]
+    f, g = fw.RefSpeed(FRC), FloatRefSpeed(RC)
+    _roll_loop(f, _fw_roll, 0.49, **kw)
+    _roll_loop(g, _float_roll, 0.49, **kw)
+    assert f.bias_q8 == 0 and g.bias == 0.0
+
+
 # -- issue 12's check of the estimator: the long low-friction stops and held-out scenarios ----
 HELDOUT = Path(__file__).parent / "data" / "heldout"
 #: a grade reads as an accelerometer offset of g x grade (0.3..0.5 m/s^2, 15..25 x the sensor's):

@@ -140,7 +140,7 @@ def run(cfg: RunConfig) -> Trace:
     ecu = None if cfg.controller in BOUNDS else EcuNode(ecu_kind(cfg), cal, codec=codec, key=key,
                                                         onboard=cfg.reference == "onboard")
     pending = [PlantInputs((1.0, 1.0), (0.0, 0.0))] * cfg.delay_periods
-    n_max = int(round(cfg.max_time / cal.period))
+    n_max = int(round(cfg.max_time / cal.period)) + plant.cruise_periods  # max_time from t = 0
     link = BusLink(cfg.faults, cfg.seed, codec.db, cal.period, cfg.bitrate)
 
     def adjust(inputs: PlantInputs) -> PlantInputs:

@@ -134,6 +134,9 @@ class RefSpeed:
         self.probe_count = 0
         self.probe_still = 0  # periods the probed wheel has not risen
         self.win_q16 = 0  # the probed wheel's highest speed, carried by the accelerometer
+        self.roll_count = 0  # periods in the rolling window (0: none open)
+        self.roll_sum = 0  # the accelerometer's sum over it, raw 0.001 m/s^2 (pitch-corrected)
+        self.roll_start_q16 = 0  # the wheels' mean surface speed at its start
 
     def _check_wheels(self, v: int, regulating: bool) -> None:
         """Plausibility of each wheel against the reference v (Q16) and its own last reading;
@@ -171,9 +174,10 @@ class RefSpeed:
                     self.locked[i] = True
 
     def step(self, wheel_raw, accel_raw: int, wheel_valid: bool, accel_valid: bool,
-             regulating: bool = True) -> int:
+             regulating: bool = True, released: bool = False) -> int:
         """One period: the estimate v_ref_raw (raw 0.01 m/s); accel_raw, decel_raw, fault updated.
-        `regulating`: the ABS controls the wheels (the ECU was ACTIVE): the dead-wheel check runs."""
+        `regulating`: the ABS controls the wheels (the ECU was ACTIVE): the dead-wheel check runs.
+        `released`: the driver's brake is released: the rolling window learns the offset."""
         rc = self.rc
         for i in range(self.channels):
             self.vw_q16[i] = wheel_raw[i] * rc.radius_q16  # R w, raw 0.01 m/s in Q16
@@ -206,6 +210,10 @@ class RefSpeed:
                 if not self.failed[i] and self.vw_q16[i] > v_w:
                     v_w = self.vw_q16[i]
         usable = accel_valid and not self.accel_stuck
+        if released and usable and wheel_valid and not self.wheels_failed():
+            self._roll((accel_raw * rc.pitch_comp_q15) >> Q15_SHIFT, v_w)
+        else:
+            self.roll_count = 0
         if usable:
             # a_c = a_raw / (1 + k_pitch g): Q0 x Q15 >> 15 -> raw 0.001 m/s^2
             a_c = ((accel_raw * rc.pitch_comp_q15) >> Q15_SHIFT) - (self.bias_q8 >> Q8_FRAC)
@@ -266,6 +274,48 @@ class RefSpeed:
         else:
             self.fault = FAULT_NONE
         return self.v_ref_raw
+
+    def _roll(self, a_m: int, v_w: int) -> None:
+        """The rolling window: with the brake released and every wheel within roll_agree of the
+        fastest v_w (Q16), all roll at the car's speed, so over the window's N periods
+
+          b = sum(a_m) / N - (mean_w - mean_w(start)) / (N T)
+
+        is the accelerometer's offset, the grade included (a_m: raw 0.001 m/s^2, pitch-
+        corrected, before the offset). In Q8: (sum << 8) // N - (dmean x 2^16) // (N
+        accel_to_dv_q8); |sum| < 2^15 x roll_max_periods (2^24), |dmean| < 2^28 (40 m/s): both
+        products < 2^45. The estimate replaces b from roll_min_periods on; a window ends after
+        roll_max_periods (the next one opens, b kept)."""
+        rc = self.rc
+        total = 0
+        for i in range(self.channels):
+            # every wheel within roll_agree of the fastest: x 2^15 >= v_w x (1 - agree) in Q15
+            if (self.vw_q16[i] << Q15_SHIFT) < v_w * rc.roll_agree_q15:
+                self.roll_count = 0
+                return
+            total += self.vw_q16[i]
+        if v_w < rc.check_min_q16:
+            self.roll_count = 0
+            return
+        mean = total // self.channels
+        if self.roll_count == 0:  # a window opens at this reading
+            self.roll_count = 1
+            self.roll_sum = 0
+            self.roll_start_q16 = mean
+            return
+        self.roll_sum += a_m
+        n = self.roll_count
+        self.roll_count += 1
+        if n >= rc.roll_min_periods:
+            b = ((self.roll_sum << Q8_FRAC) // n
+                 - ((mean - self.roll_start_q16) * rc.bias_num) // (n * rc.accel_to_dv_q8))
+            if b > rc.bias_max_q8:
+                b = rc.bias_max_q8
+            elif b < -rc.bias_max_q8:
+                b = -rc.bias_max_q8
+            self.bias_q8 = b
+        if n >= rc.roll_max_periods:
+            self.roll_count = 0  # a new window from the next period
 
     def _probe(self, v: int, dv: int) -> int:
         """The probe window: due once the possible drift (probe_drift x the time since the last

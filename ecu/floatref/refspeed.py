@@ -64,14 +64,19 @@ class FloatRefSpeed:
         self.probe_count = 0
         self.probe_still = 0
         self.win = 0.0  # m/s, the probed wheel's highest speed, carried by the accelerometer
+        self.roll_count = 0  # periods in the rolling window (0: none open)
+        self.roll_sum = 0.0  # m/s^2, the accelerometer's sum over it (pitch-corrected, raw)
+        self.roll_start = 0.0  # m/s, the wheels' mean speed at its start
 
     def step(self, wheel_speed, accel: float, wheel_valid: bool, accel_valid: bool,
-             accel_raw: int | None = None, regulating: bool = True) -> float:
+             accel_raw: int | None = None, regulating: bool = True,
+             released: bool = False) -> float:
         """One period: wheel speeds (rad/s), the accelerometer (m/s^2) -> v_ref (m/s).
 
         `accel_raw` (the LONG_ACCEL integer, when there is one) is what the stuck check
         compares; without it the float value is. `regulating`: the ABS controls the wheels
-        (the dead-wheel check runs only then)."""
+        (the dead-wheel check runs only then). `released`: the driver's brake is released
+        (the rolling window learns the offset then)."""
         rc = self.rc
         vw = [rc.wheel_radius * w for w in wheel_speed]
         if not self.started:
@@ -124,6 +129,11 @@ class FloatRefSpeed:
         wheels = [vw[i] for i in range(self.channels) if wheel_valid and not self.failed[i]]
         v_w = max(wheels) if wheels else -1.0
         usable = accel_valid and not self.accel_stuck
+        if released and usable and wheels and len(wheels) == self.channels \
+                and not self.wheels_failed():
+            self._roll(accel / (1.0 + rc.pitch_gradient * GRAVITY), wheels)
+        else:
+            self.roll_count = 0
         if usable:
             a_c = accel / (1.0 + rc.pitch_gradient * GRAVITY) - self.bias  # pitch, offset
             a_c = min(max(a_c, -rc.max_decel), 0.0)  # never raises the reference
@@ -157,6 +167,30 @@ class FloatRefSpeed:
                       else FAULT_WHEEL_REAR if rear else FAULT_WHEEL_LOCKED if any(self.locked)
                       else FAULT_ACCEL if self.accel_stuck else FAULT_NONE)
         return self.v_ref
+
+    def _roll(self, a_m: float, wheels: list) -> None:
+        """The rolling window (ecu/firmware/refspeed.py `_roll`): with the brake released and
+        every wheel within roll_agree of the fastest, the offset is the accelerometer's mean
+        less the wheels' speed change over the window."""
+        rc = self.rc
+        v_w = max(wheels)
+        if v_w < rc.check_min_speed or min(wheels) < (1.0 - rc.roll_agree) * v_w:
+            self.roll_count = 0
+            return
+        mean = sum(wheels) / len(wheels)
+        if self.roll_count == 0:  # a window opens at this reading
+            self.roll_count = 1
+            self.roll_sum = 0.0
+            self.roll_start = mean
+            return
+        self.roll_sum += a_m
+        n = self.roll_count
+        self.roll_count += 1
+        if n >= round(rc.roll_min / rc.period):
+            b = self.roll_sum / n - (mean - self.roll_start) / (n * rc.period)
+            self.bias = min(max(b, -rc.bias_max), rc.bias_max)
+        if n >= round(rc.roll_max / rc.period):
+            self.roll_count = 0  # a new window from the next period
 
     def _probe(self, v: float, dv: float, vw: list) -> float:
         """The probe window (ecu/firmware/refspeed.py `_probe`): the rear wheel released until

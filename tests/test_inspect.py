@@ -122,6 +122,23 @@ def test_an_onboard_log_has_no_reference_to_compare(tmp_path):
                                                            rel=0.1, abs=1e-3)
 
 
+def test_a_log_with_a_drive_before_the_stop_counts_the_stop_from_the_brake(tmp_path):
+    """`cruise_s`: the log holds 1 s of periods before the brake, without PLANT_TRUTH_B (whose
+    SimTime starts at the brake): inspect puts them at negative times and measures the stop
+    from the brake application, as the run did (not from the first frame, 12 m further)."""
+    scenario = tmp_path / "cruise.toml"
+    scenario.write_text(SCENARIO.replace('v0 = 12.0', 'v0 = 12.0\ncruise_s = 1.0'))
+    log = tmp_path / "cruise.log"
+    r = _cli("run", "--scenario", str(scenario), "--log", str(log), "--json", timeout=120)
+    assert r.returncode == 0, r.stderr
+    run_kpi = json.loads(r.stdout.strip().splitlines()[-1])
+    rep = inspect_log.inspect_log(log).report
+    assert rep["time_axis"]["offset_periods"] == -200 and rep["time_axis"]["consistent"]
+    assert rep["stopping_distance_m"] == pytest.approx(run_kpi["stopping_distance_m"], rel=0.01)
+    assert rep["stopping_time_s"] == pytest.approx(run_kpi["stopping_time_s"], abs=0.006)
+    assert abs(rep["distance_check"]["relative_difference"]) < 0.005
+
+
 def test_counts_equal_the_lines_of_the_log(system_run, inspected):
     log, _ = system_run
     lines = [ln for ln in log.read_text().splitlines() if ln.strip()]

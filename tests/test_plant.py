@@ -398,6 +398,38 @@ def test_grade_acts_on_the_car_in_every_path(grade):
     assert (p_level.v - p_graded.v) / 1.0 == pytest.approx(g_along, rel=1e-9)
 
 
+def test_a_drive_before_the_stop_leaves_the_stop_as_it_was():
+    """`cruise_s`: the periods before t = 0 hold the car at v0 with the brake released (rows
+    from t = -cruise, x from -v0 cruise to 0, BRAKE_DEMAND 0, no PLANT_TRUTH_B); the
+    accelerometer reads the grade the drive holds the car on; from t = 0 the stop is the same
+    as without the drive (the bound, which reads no sensor, to the last digit)."""
+    from dataclasses import replace
+
+    from plant.node import PlantNode
+
+    sc = replace(load_scenario("paper"), vehicle=(("grade", -0.05),))
+    node = PlantNode(replace(sc, cruise=0.5), "table", 0.005)
+    names = []
+    for _ in range(100):
+        names.append({node.codec.db.get_message_by_frame_id(f).name: d
+                      for f, d in node.outgoing()})
+        node.advance()
+    assert node.out.t == 0.0 and node.out.x == 0.0 and node.brake_demand == 1.0
+    assert all("PLANT_TRUTH_B" not in n for n in names)
+    demand = {node.codec.decode(node.codec.by_name["BRAKE_DEMAND"].frame_id,
+                                n["BRAKE_DEMAND"])["BrakeDemand"] for n in names}
+    assert demand == {0.0}
+    t = [r[0] for r in node.rows]
+    assert t[0] == pytest.approx(-0.5) and t[-1] == pytest.approx(-0.005)
+    assert node.rows[0][2] == pytest.approx(-0.5 * sc.v0) and {r[1] for r in node.rows} == {sc.v0}
+    g_along = GRAVITY * math.sin(math.atan(-0.05))
+    assert np.mean([r[-2] for r in node.rows[1:]]) == pytest.approx(g_along + 0.02, abs=0.01)
+    bound = {c: run(RunConfig(replace(sc, cruise=c), controller="ideal-actuator",
+                              reference="optimizer")) for c in (0.0, 1.0)}
+    assert bound[1.0].t[0] == pytest.approx(-1.0)
+    assert bound[1.0].x[-1] == bound[0.0].x[-1] and bound[1.0].t[-1] == bound[0.0].t[-1]
+
+
 @settings(deadline=None, max_examples=300)
 @given(st.sampled_from(sorted(SURFACES)), st.floats(0.0, 60.0), st.floats(0.0, 250.0),
        st.floats(0.0, 250.0), st.floats(0.0, 2e7), st.floats(0.0, 2e7), masses)

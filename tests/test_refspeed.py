@@ -287,16 +287,21 @@ def test_the_rolling_window_learns_nothing_when_the_wheels_may_not_roll_at_the_c
 
 # -- issue 12's check of the estimator: the long low-friction stops and held-out scenarios ----
 HELDOUT = Path(__file__).parent / "data" / "heldout"
-#: a grade reads as an accelerometer offset of g x grade (0.3..0.5 m/s^2, 15..25 x the sensor's):
-#: it integrates before the first probe, which the drift rule schedules for a sensor's offset
-#: (docs/ASSUMPTIONS.md, "Reference speed": known limit)
-GRADE_LIMIT = pytest.mark.xfail(strict=True, reason="a grade: the offset before the first probe "
-                                "(vehicle_speed_error_rms 0.05-0.29)")
+#: a grade reads as an accelerometer offset of g x grade (0.3..0.5 m/s^2, 15..25 x the sensor's).
+#: With the brake applied from the first period (no drive before the stop) it integrates before
+#: the first probe, which the drift rule schedules for a sensor's offset; only the drive before
+#: a stop shows it (the rolling window; docs/ASSUMPTIONS.md, "Reference speed": known limit)
+GRADE_LIMIT = pytest.mark.xfail(strict=True, reason="a grade braked from t = 0, no drive before: "
+                                "the offset until the first probe (vehicle_speed_error_rms "
+                                "0.05-0.29)")
 HELDOUT_CASES = [
     "heldout-bias-dry-ice", "heldout-ice-35", "heldout-snow-25",
     pytest.param("heldout-wet-downhill", marks=GRADE_LIMIT),
     pytest.param("heldout-uphill-snow-wet", marks=GRADE_LIMIT),
     pytest.param("heldout-ice-downhill-heavy", marks=GRADE_LIMIT),
+    # grades after 1..2 s of driving (written before the rolling window, run once for its table)
+    "heldout-cruise-snow-downhill", "heldout-cruise-ice-wet-uphill",
+    "heldout-cruise-wet-ice-downhill",
 ]
 
 
@@ -304,7 +309,9 @@ def _kpis(scenario, **kw) -> dict:
     from ecu.calibration import DEFAULT_CALIBRATION
     from tools.kpi import trace_kpis
 
-    trace = run(RunConfig(load_scenario(scenario), **kw))
+    if isinstance(scenario, str):
+        scenario = load_scenario(scenario)
+    trace = run(RunConfig(scenario, **kw))
     return trace_kpis(trace, DEFAULT_CALIBRATION.cutoff_speed)
 
 
@@ -317,14 +324,30 @@ def test_issue12_check_the_long_low_friction_stops(name):
     assert k["wheel_lock_s"] == 0.0
 
 
+def _check_against_the_bound(scenario) -> None:
+    """Issue 12's targets for the onboard reference on one scenario."""
+    k = _kpis(scenario, ecu="fixed", reference="onboard")
+    bound = _kpis(scenario, controller="ideal-actuator",
+                  reference="optimizer")["stopping_distance_m"]
+    assert k["vehicle_speed_error_rms"] <= 0.02, k["vehicle_speed_error_rms"]
+    assert k["wheel_lock_s"] == 0.0
+    assert k["stopping_distance_m"] <= 1.05 * bound, (k["stopping_distance_m"], bound)
+
+
 @pytest.mark.parametrize("name", HELDOUT_CASES)
 def test_issue12_check_heldout_scenarios(name):
     """Issue 12's "Done when" on scenarios not used for tuning (tests/data/heldout/): with
     `--reference onboard` and the firmware ECU, vehicle_speed_error_rms <= 0.02, no wheel lock
     above the cut-off, within 1.05 x the bound (ideal-actuator, optimizer reference)."""
-    path = str(HELDOUT / f"{name}.toml")
-    k = _kpis(path, ecu="fixed", reference="onboard")
-    bound = _kpis(path, controller="ideal-actuator", reference="optimizer")["stopping_distance_m"]
-    assert k["vehicle_speed_error_rms"] <= 0.02, k["vehicle_speed_error_rms"]
-    assert k["wheel_lock_s"] == 0.0
-    assert k["stopping_distance_m"] <= 1.05 * bound, (k["stopping_distance_m"], bound)
+    _check_against_the_bound(load_scenario(str(HELDOUT / f"{name}.toml")))
+
+
+@pytest.mark.parametrize("name", ["heldout-wet-downhill", "heldout-uphill-snow-wet",
+                                  "heldout-ice-downhill-heavy"])
+def test_a_drive_before_the_stop_learns_the_grade(name):
+    """The three grade scenarios that fail braked from t = 0 (above) meet the targets after
+    1 s of driving (`cruise_s`: the rolling window learns the grade; these three were the
+    development cases of that window, the heldout-cruise-* ones were not)."""
+    from dataclasses import replace
+
+    _check_against_the_bound(replace(load_scenario(str(HELDOUT / f"{name}.toml")), cruise=1.0))

@@ -138,6 +138,10 @@ BAD = [
     (scn(build_valve_delay_ms=-1.0), "build_valve_delay_ms"),
     (scn(build_valve_delay_ms=11.0), "build_valve_delay_ms"),
     (scn(dump_valve_delay_ms=math.inf), "dump_valve_delay_ms"),
+    # the drive before the stop
+    (scn(cruise_s=-0.5), "cruise_s"),
+    (scn(cruise_s=61.0), "cruise_s"),
+    (scn(cruise_s="1"), "cruise_s"),
 ]
 
 

@@ -35,6 +35,16 @@ of its highest reading carried at a_c), the anchor:
 
 with N the periods since the last anchor, and a_c = a_raw / (1 + k g) - b.
 
+Rolling window (before the stop): while the driver's brake is released and
+every wheel is within roll_agree of the fastest, all roll at the car's
+speed, and over the window's N periods
+
+  b     = sum(a_m) / N - (mean_w - mean_w(start)) / (N T)   from roll_min on
+
+is the offset, a grade included (a car held at speed on a grade reads
+g sin(grade)); a_m = a_raw / (1 + k g) before the offset. The window closes
+on the brake, a fault or wheels apart, and restarts after roll_max.
+
 Plausibility (a real ECU's checks, issue 12 item 5), each latched until reset:
 a wheel reading below (1 - implausible_slip) v for dead_periods while v is
 above check_min and the ABS regulates (a dead sensor, one that dropped out;
@@ -64,6 +74,8 @@ reference (the fallback of docs/ASSUMPTIONS.md).
 | b (offset)     | bias_q8          | raw 0.001 m/s^2 in Q8                       |
 | p, win, drift  | pure_q16, win_q16, drift_q16 | Q16 raw 0.01 m/s                |
 | probed wheel   | probe_channel    | channel index, -1: no window                |
+| sum(a_m)       | roll_sum         | raw 0.001 m/s^2, summed over the window     |
+| mean_w(start)  | roll_start_q16   | Q16 raw 0.01 m/s                            |
 
 Scaling and overflow: R w = w_raw x radius_q16 < 65536 x 2^15: 31 bits;
 a_c T = a_c x accel_to_dv_q8 >> 8 with |a_c| < 2^15 and the factor ~8389:

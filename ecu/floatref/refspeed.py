@@ -4,7 +4,8 @@ The same estimator as ecu/firmware/refspeed.py (its docstring has the
 equations and the published practice it follows: EP 0 348 072's
 slew-rate-limited fastest-wheel reference, carried by the accelerometer
 while the wheels slip, re-anchored by the probe window that also learns the
-accelerometer's offset), in float64 without quantisation; the firmware is
+accelerometer's offset, and the rolling window that learns it before the
+stop), in float64 without quantisation; the firmware is
 tested against it (tests/test_refspeed.py).
 
 | quantity   | code        | unit          |

@@ -84,7 +84,7 @@ class RefSpeedCalibration:
     # included (a car held at constant speed on a grade reads g sin(grade))
     roll_min: float = 0.5  # s: the window's offset replaces the estimate from this long on
     roll_max: float = 4.0  # s: then a new window starts (the last offset kept meanwhile)
-    roll_agree: float = 0.01  # every wheel within this part of the fastest: all roll free
+    roll_agree: float = 0.01  # every wheel within this part of the reference: all roll free
 
 
 DEFAULT_REFSPEED = RefSpeedCalibration()
@@ -130,7 +130,7 @@ class FixedRefSpeedCalibration:
     bias_max_q8: int
     roll_min_periods: int
     roll_max_periods: int
-    roll_agree_q15: int  # 1 - roll_agree in Q15
+    roll_agree_q15: int  # roll_agree in Q15
 
 
 def derive(rc: RefSpeedCalibration = DEFAULT_REFSPEED) -> FixedRefSpeedCalibration:
@@ -170,5 +170,5 @@ def derive(rc: RefSpeedCalibration = DEFAULT_REFSPEED) -> FixedRefSpeedCalibrati
         bias_max_q8=round(rc.bias_max / lsb_a * Q8),
         roll_min_periods=round(rc.roll_min / rc.period),
         roll_max_periods=round(rc.roll_max / rc.period),
-        roll_agree_q15=round((1.0 - rc.roll_agree) * Q15),
+        roll_agree_q15=round(rc.roll_agree * Q15),
     )

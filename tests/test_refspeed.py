@@ -285,6 +285,28 @@ def test_the_rolling_window_learns_nothing_when_the_wheels_may_not_roll_at_the_c
     assert f.bias_q8 == 0 and g.bias == 0.0
 
 
+def test_a_release_during_a_stop_learns_no_offset_from_the_wheels_spinning_up():
+    """The driver releases the brake during a stop: both wheels slip alike (10 %, together)
+    and spin up to the car's speed within 0.1 s. A window that opened at the release would
+    take the spin-up (2 m/s) for an offset of -1 m/s^2; it opens only once the wheels roll at
+    the reference, and learns the sensor's +0.02 m/s^2 (both twins)."""
+    rng = np.random.default_rng(9)
+    f, g = fw.RefSpeed(FRC), FloatRefSpeed(RC)
+    v = 25.0
+    for k in range(round(2.5 / T)):
+        braking = k < round(1.0 / T)
+        a = -8.0 if braking else 0.0
+        v += a * T
+        since = (k - round(1.0 / T)) * T
+        slip = 0.1 if braking else max(0.0, 0.1 * (1.0 - since / 0.1))
+        wheel = [scaling.encode_wheel_speed(v * (1.0 - slip) / R)] * 2
+        accel = scaling.encode_accel(a + 0.02 + 0.05 * rng.standard_normal())
+        _fw_roll(f, wheel, accel, not braking)
+        _float_roll(g, wheel, accel, not braking)
+    for learnt in (f.bias_q8 / Q8 * scaling.ACCEL_LSB, g.bias):
+        assert abs(learnt - 0.02) <= 0.03, learnt
+
+
 # -- issue 12's check of the estimator: the long low-friction stops and held-out scenarios ----
 HELDOUT = Path(__file__).parent / "data" / "heldout"
 #: a grade reads as an accelerometer offset of g x grade (0.3..0.5 m/s^2, 15..25 x the sensor's).

@@ -36,7 +36,7 @@ of its highest reading carried at a_c), the anchor:
 with N the periods since the last anchor, and a_c = a_raw / (1 + k g) - b.
 
 Rolling window (before the stop): while the driver's brake is released and
-every wheel is within roll_agree of the fastest, all roll at the car's
+every wheel is within roll_agree of the reference, all roll at the car's
 speed, and over the window's N periods
 
   b     = sum(a_m) / N - (mean_w - mean_w(start)) / (N T)   from roll_min on
@@ -223,7 +223,7 @@ class RefSpeed:
                     v_w = self.vw_q16[i]
         usable = accel_valid and not self.accel_stuck
         if released and usable and wheel_valid and not self.wheels_failed():
-            self._roll((accel_raw * rc.pitch_comp_q15) >> Q15_SHIFT, v_w)
+            self._roll((accel_raw * rc.pitch_comp_q15) >> Q15_SHIFT, v)
         else:
             self.roll_count = 0
         if usable:
@@ -287,9 +287,11 @@ class RefSpeed:
             self.fault = FAULT_NONE
         return self.v_ref_raw
 
-    def _roll(self, a_m: int, v_w: int) -> None:
+    def _roll(self, a_m: int, v: int) -> None:
         """The rolling window: with the brake released and every wheel within roll_agree of the
-        fastest v_w (Q16), all roll at the car's speed, so over the window's N periods
+        reference v (Q16; a wheel below it still slips, as after a release during a stop, one
+        above it still spins up faster than v may rise), all roll at the car's speed, so over
+        the window's N periods
 
           b = sum(a_m) / N - (mean_w - mean_w(start)) / (N T)
 
@@ -299,16 +301,19 @@ class RefSpeed:
         products < 2^45. The estimate replaces b from roll_min_periods on; a window ends after
         roll_max_periods (the next one opens, b kept)."""
         rc = self.rc
+        if v < rc.check_min_q16:
+            self.roll_count = 0
+            return
         total = 0
         for i in range(self.channels):
-            # every wheel within roll_agree of the fastest: x 2^15 >= v_w x (1 - agree) in Q15
-            if (self.vw_q16[i] << Q15_SHIFT) < v_w * rc.roll_agree_q15:
+            # |R w_i - v| x 2^15 <= v x roll_agree (Q15)
+            d = self.vw_q16[i] - v
+            if d < 0:
+                d = -d
+            if (d << Q15_SHIFT) > v * rc.roll_agree_q15:
                 self.roll_count = 0
                 return
             total += self.vw_q16[i]
-        if v_w < rc.check_min_q16:
-            self.roll_count = 0
-            return
         mean = total // self.channels
         if self.roll_count == 0:  # a window opens at this reading
             self.roll_count = 1

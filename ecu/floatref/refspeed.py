@@ -132,7 +132,7 @@ class FloatRefSpeed:
         usable = accel_valid and not self.accel_stuck
         if released and usable and wheels and len(wheels) == self.channels \
                 and not self.wheels_failed():
-            self._roll(accel / (1.0 + rc.pitch_gradient * GRAVITY), wheels)
+            self._roll(accel / (1.0 + rc.pitch_gradient * GRAVITY), wheels, v)
         else:
             self.roll_count = 0
         if usable:
@@ -169,13 +169,12 @@ class FloatRefSpeed:
                       else FAULT_ACCEL if self.accel_stuck else FAULT_NONE)
         return self.v_ref
 
-    def _roll(self, a_m: float, wheels: list) -> None:
+    def _roll(self, a_m: float, wheels: list, v: float) -> None:
         """The rolling window (ecu/firmware/refspeed.py `_roll`): with the brake released and
-        every wheel within roll_agree of the fastest, the offset is the accelerometer's mean
-        less the wheels' speed change over the window."""
+        every wheel within roll_agree of the reference v, the offset is the accelerometer's
+        mean less the wheels' speed change over the window."""
         rc = self.rc
-        v_w = max(wheels)
-        if v_w < rc.check_min_speed or min(wheels) < (1.0 - rc.roll_agree) * v_w:
+        if v < rc.check_min_speed or any(abs(w - v) > rc.roll_agree * v for w in wheels):
             self.roll_count = 0
             return
         mean = sum(wheels) / len(wheels)

@@ -12,10 +12,12 @@ import io
 import json
 import shlex
 import sys
+import tomllib
 from pathlib import Path
 
 import pytest
 
+from plant.scenario import parse_scenario
 from tools import sweep
 from tools.cli import main
 
@@ -226,6 +228,28 @@ def test_the_builtin_distributions_draw_valid_scenarios_in_their_ranges():
         s.scenario(1)  # plant/scenario.py accepts it
     assert {len(s.surfaces) for s in samples} == {1, 2, 3}
     assert len({s.fault for s in samples}) > 3 and len({s.mass_kg for s in samples}) == 300
+
+
+def test_a_grade_and_a_drive_are_drawn_last_and_reach_the_scenario():
+    """grade_percent and cruise_s (optional, 0 when left out) are drawn after every other
+    parameter: a config with them draws the same cars and roads as one without, and the
+    sample's scenario (and its file, the rerun command's) carries both; without them the
+    scenario has neither key. The shipped grade sweep's file reads."""
+    plain = sweep.parse_config(tomllib.loads(SMALL), "small")
+    graded = sweep.parse_config(tomllib.loads(SMALL.replace(
+        "[ecu]", 'grade_percent = { dist = "uniform", low = -8.0, high = 8.0 }\n'
+                 "cruise_s = 1.5\n[ecu]")), "graded")
+    for i in range(20):
+        a, b = sweep.draw_sample(plain, SEED, i), sweep.draw_sample(graded, SEED, i)
+        assert (a.mass_kg, a.v0_mps, a.surfaces, a.fault, a.key) == \
+            (b.mass_kg, b.v0_mps, b.surfaces, b.fault, b.key)
+        assert a.grade_percent == a.cruise_s == 0.0 and "grade_percent" not in a.scenario_toml(SEED)
+        assert -8.0 <= b.grade_percent <= 8.0 and b.cruise_s == 1.5
+        sc = b.scenario(SEED)
+        assert sc.cruise == 1.5 and dict(sc.vehicle)["grade"] == pytest.approx(b.grade_percent / 100)
+        text = b.scenario_toml(SEED)
+        assert parse_scenario(tomllib.loads(text), "file") == sc
+    sweep.load_config(str(Path(__file__).resolve().parents[1] / "docs/data/sweep_grades.toml"))
 
 
 def test_progress_is_plain_lines_off_a_terminal(monkeypatch):

@@ -35,7 +35,13 @@ NUMERIC: dict[str, tuple[str, tuple[float, float]]] = {
     "v0_mps": ("road", (3.0, 70.0)),
     "segment_duration_s": ("road", (0.05, 30.0)),
     "period_ms": ("ecu", (4.0, 10.0)),
+    "grade_percent": ("road", VEHICLE_KEYS["grade_percent"][2]),
+    "cruise_s": ("road", (0.0, 60.0)),
 }
+#: Parameters a config may leave out (a config from before them still reads): their fixed value.
+OPTIONAL = {"grade_percent": 0.0, "cruise_s": 0.0}
+#: The scenario keys of a Sample beyond its car's (written only when not 0).
+ROAD_KEYS = ("grade_percent", "cruise_s")
 #: The parameters drawn from a list of values: section, and the check of one value.
 CHOICES = {"segments": "road", "surface": "road", "fault": "faults"}
 SECTIONS = ("vehicle", "road", "ecu", "faults")
@@ -45,7 +51,7 @@ DISTS = {"fixed": ("value",), "uniform": ("low", "high"), "normal": ("mean", "sd
 COLUMNS = ("sample", "stopping_distance_m", "bound_m", "distance_over_bound", "stopping_time_s",
            "wheel_lock_s", "failsafe_entries", "fallback_periods", "stopped", "mass_kg",
            "brake_gain_nm_per_bar", "wheel_inertia_kgm2", "v0_mps", "surfaces", "jump_times_s",
-           "period_ms", "fault", "fault_seed")
+           "period_ms", "fault", "fault_seed", "grade_percent", "cruise_s")
 
 
 class SweepConfigError(ValueError):
@@ -178,7 +184,8 @@ def _dist(name: str, table: Any, key: str, source: str) -> Dist:
 
 
 def parse_config(data: dict, source: str) -> SweepSpec:
-    """The SweepSpec of a parsed TOML table: every parameter of every section, all required."""
+    """The SweepSpec of a parsed TOML table: every parameter of every section, all required
+    but the OPTIONAL ones (fixed at their value when left out)."""
     expected = {**{n: s for n, (s, _) in NUMERIC.items()}, **CHOICES}
     for section in data:
         if section not in SECTIONS:
@@ -191,6 +198,9 @@ def parse_config(data: dict, source: str) -> SweepSpec:
                 raise _fail(source, f"{section}.{name}", f"unknown key (allowed: {', '.join(allowed)})")
     dists = []
     for name, section in expected.items():
+        if name not in data.get(section, {}) and name in OPTIONAL:
+            dists.append((name, Dist("fixed", (OPTIONAL[name],))))
+            continue
         if name not in data.get(section, {}):
             raise _fail(source, f"{section}.{name}", "missing (required)")
         dists.append((name, _dist(name, data[section][name], f"{section}.{name}", source)))
@@ -223,14 +233,20 @@ class Sample:
     fault: str
     fault_seed: int
     key: bytes
+    grade_percent: float = 0.0
+    cruise_s: float = 0.0  # the drive before the stop (plant/scenario.py `cruise_s`)
 
     def scenario_table(self, seed: int) -> dict:
         """The sample's scenario as a TOML table (plant/scenario.py keys)."""
         segments = [{"surface": s, "duration": d} for s, d in zip(self.surfaces, self.durations_s)]
         segments.append({"surface": self.surfaces[-1]})
-        return {"name": f"sweep-{seed}-{self.index}", "v0": self.v0_mps, "mass_kg": self.mass_kg,
-                "brake_gain_nm_per_bar": self.brake_gain_nm_per_bar,
-                "wheel_inertia_kgm2": self.wheel_inertia_kgm2, "segment": segments}
+        table = {"name": f"sweep-{seed}-{self.index}", "v0": self.v0_mps, "mass_kg": self.mass_kg,
+                 "brake_gain_nm_per_bar": self.brake_gain_nm_per_bar,
+                 "wheel_inertia_kgm2": self.wheel_inertia_kgm2}
+        for key in ROAD_KEYS:  # only when set: the scenarios of older configs unchanged
+            if getattr(self, key):
+                table[key] = getattr(self, key)
+        return {**table, "segment": segments}
 
     def scenario_toml(self, seed: int) -> str:
         """The sample's scenario as the text of a scenario file (`abs-sim simulate --scenario`);
@@ -239,7 +255,7 @@ class Sample:
         lines = [f"# abs-sim sweep --seed {seed}, sample {self.index}: the car and the road",
                  f'name = "{t["name"]}"']
         lines += [f"{k} = {t[k]!r}" for k in ("v0", "mass_kg", "brake_gain_nm_per_bar",
-                                                "wheel_inertia_kgm2")]
+                                                "wheel_inertia_kgm2", *ROAD_KEYS) if k in t]
         for seg in t["segment"]:
             lines += ["", "[[segment]]", f'surface = "{seg["surface"]}"']
             if "duration" in seg:
@@ -280,8 +296,10 @@ def draw_sample(spec: SweepSpec, seed: int, index: int) -> Sample:
     fault = d("fault").draw(rng)
     fault_seed = int(rng.integers(0, 2**31 - 1))
     key = rng.bytes(16)
+    # drawn last: the draws above are those of a config without these parameters
+    grade, cruise = (float(d(n).draw(rng)) for n in ("grade_percent", "cruise_s"))
     return Sample(index, float(mass), float(gain), float(inertia), float(v0), surfaces, durations,
-                  period, fault, fault_seed, key)
+                  period, fault, fault_seed, key, grade, cruise)
 
 
 def run_configs(spec: SweepSpec, seed: int, sample: Sample):
@@ -318,7 +336,8 @@ def run_sample(spec: SweepSpec, seed: int, index: int) -> dict:
             "mass_kg": sample.mass_kg, "brake_gain_nm_per_bar": sample.brake_gain_nm_per_bar,
             "wheel_inertia_kgm2": sample.wheel_inertia_kgm2, "v0_mps": sample.v0_mps,
             "surfaces": list(sample.surfaces), "jump_times_s": sample.jump_times_s,
-            "period_ms": sample.period_ms, "fault": sample.fault, "fault_seed": sample.fault_seed}
+            "period_ms": sample.period_ms, "fault": sample.fault, "fault_seed": sample.fault_seed,
+            "grade_percent": sample.grade_percent, "cruise_s": sample.cruise_s}
 
 
 #: Called once per finished sample with its row and the CPU seconds it took in its worker.

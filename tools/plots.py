@@ -145,7 +145,8 @@ def _mark_modes(ax, trace, t_end: float | None = None, on_top: bool = False) -> 
 
 
 def _time_axis(ax, trace) -> None:
-    ax.set_xlim(0.0, float(trace.t[-1]))
+    """The stop's time axis, from t = 0 (the brake), or from the drive before it (cruise_s)."""
+    ax.set_xlim(min(0.0, float(trace.t[0])), float(trace.t[-1]))
     ax.grid(True, alpha=0.4)
 
 

@@ -103,7 +103,7 @@ class _FloatAdapter:
             tuple(s.to_phys(r) for s, r in zip(self._ref, ref_raw)),
             self._demand.to_phys(demand_raw),
             valid_mask == fw_modes.VALID_ALL,
-            -self.refspeed.est.accel_hat))  # the deceleration for the onboard y_m
+            self.refspeed.est.force_decel))  # the tyres' deceleration for the onboard y_m
         reason = 0 if valid_mask == fw_modes.VALID_ALL else fw_modes.fault_reason(valid_mask)
         self.out.tick = tick
         return quantise(out, self.out, reason)

@@ -289,9 +289,10 @@ def _refspeed_peak(sets: int, steps: int) -> tuple[int, int]:
     cal = replace(DEFAULT_CALIBRATION, sets_per_input=sets)
     ctl = FixedOdafnc(derive(cal), derive_refspeed(from_odafnc(cal)))
     est = ctl.refspeed
-    seq = input_sequence(WARMUP + steps, ctl.fc.channels)
+    seq = input_sequence(WARMUP + PREROLL + steps, ctl.fc.channels)
     accel = [-8000 + (k % 7) for k in range(len(seq))]  # raw 0.001 m/s^2, never stuck
-    warm, main = list(zip(seq, accel))[:WARMUP], list(zip(seq, accel))[WARMUP:]
+    pairs = list(zip(seq, accel))
+    warm, pre, main = pairs[:WARMUP], pairs[WARMUP:WARMUP + PREROLL], pairs[WARMUP + PREROLL:]
 
     def cycle(args, a):
         tick, wheels, _, refs, demand, valid = args
@@ -303,6 +304,8 @@ def _refspeed_peak(sets: int, steps: int) -> tuple[int, int]:
     gc.collect()
     tracemalloc.start()
     try:
+        for args, a in pre:  # traced, not measured: the state's ints become traced ones
+            cycle(args, a)
         before, _ = tracemalloc.get_traced_memory()
         tracemalloc.reset_peak()
         for args, a in main:

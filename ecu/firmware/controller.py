@@ -157,8 +157,9 @@ class FixedOdafnc:
         lim1 = fc.e1_limit
         peak = self.peak
         if peak is not None:  # onboard y_m (issue 12 item 4): ref_raw is not read
-            # the car's deceleration: the reference-speed estimator's (none without it)
-            peak.begin(self.refspeed.decel_raw if self.refspeed is not None else 0, active)
+            # the tyres' deceleration (the friction they use x g): the reference-speed
+            # estimator's, with its learnt offset (a grade) added back (none without it)
+            peak.begin(self.refspeed.force_decel_raw if self.refspeed is not None else 0, active)
         # the reference-speed estimator's probe window: that wheel's y_m is 0 (refspeed.py)
         probe = self.refspeed.probe_channel if self.refspeed is not None else -1
         for ch in range(n):

@@ -70,6 +70,7 @@ reference (the fallback of docs/ASSUMPTIONS.md).
 | v (estimate)   | v_ref_raw        | raw 0.01 m/s (what slip.py's (1) takes)     |
 | a_hat          | accel_q8, accel_raw | raw 0.001 m/s^2 in Q8; rounded: accel_raw |
 | deceleration   | decel_raw        | -accel_raw: > 0 while braking               |
+| tyre force / M | force_decel_raw  | -(a_hat + b) rounded, >= 0: the specific force, raw 0.001 m/s^2 |
 | fault          | fault            | ECU_DIAG.SensorFault code (FAULT_*)         |
 | b (offset)     | bias_q8          | raw 0.001 m/s^2 in Q8                       |
 | p, win, drift  | pure_q16, win_q16, drift_q16 | Q16 raw 0.01 m/s                |
@@ -132,6 +133,7 @@ class RefSpeed:
         self.accel_q8 = 0
         self.accel_raw = 0
         self.decel_raw = 0
+        self.force_decel_raw = 0  # the tyres' deceleration: decel_raw less the grade's part
         self.last_accel = 0
         self.same_count = 0
         self.accel_stuck = False
@@ -272,6 +274,10 @@ class RefSpeed:
         self.v_ref_raw = (v_new + HALF_Q16) >> Q16_SHIFT  # round to raw 0.01 m/s
         self.accel_raw = (self.accel_q8 + (1 << (Q8_FRAC - 1))) >> Q8_FRAC
         self.decel_raw = -self.accel_raw
+        # the tyres' deceleration (the specific force): a_hat with the learnt offset added back,
+        # a grade included; the friction the tyres use is this / g (peak_slip.py)
+        f = -((self.accel_q8 + self.bias_q8 + (1 << (Q8_FRAC - 1))) >> Q8_FRAC)
+        self.force_decel_raw = f if f > 0 else 0
         front, rear = self.failed[0], self.failed[self.channels - 1]
         if front and rear:
             self.fault = FAULT_WHEELS_BOTH

@@ -51,6 +51,7 @@ class FloatRefSpeed:
         self.started = False
         self.v_ref = 0.0
         self.accel_hat = 0.0
+        self.force_decel = 0.0  # m/s^2, the tyres' deceleration: -a_hat less the grade's part
         self.last_accel = None
         self.same_count = 0
         self.accel_stuck = False
@@ -163,6 +164,8 @@ class FloatRefSpeed:
             self.drift = 0.0
             self.probe_channel = -1
         self.v_ref = max(v_new, 0.0)
+        # the tyres' deceleration (the specific force): a_hat with the learnt offset added back
+        self.force_decel = max(0.0, -(self.accel_hat + self.bias))
         front, rear = self.failed[0], self.failed[-1]
         self.fault = (FAULT_WHEELS_BOTH if front and rear else FAULT_WHEEL_FRONT if front
                       else FAULT_WHEEL_REAR if rear else FAULT_WHEEL_LOCKED if any(self.locked)

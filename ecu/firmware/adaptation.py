@@ -117,9 +117,11 @@ def adapt_rows(theta: np.ndarray, e_gain: np.ndarray, shift: int, m0: int, rate:
     rows of psi; norm2: an (n, 1, 1) buffer; views (made at init): (theta3 (n, 1, h),
     theta_t3 (n, h, 1), psi3 (n, 1, h), rate3 (n, 1, h), and the rows of rate, theta, tmp
     and psi); dots: an (n, 1, 1) buffer for the rare branches' dot products (a batched
-    matmul: np.dot of int64 vectors allocates a 5 kB temporary); table: (table_q15 (h,),
-    its (h, 1) column view) and e_table: e_tilde_q15 * table_gain per channel (Python ints),
-    the table-gain term as in adapt() (None: no table term)."""
+    matmul: np.dot of int64 vectors allocates a 5 kB temporary); table: (table_q15 as an
+    (h, 1) column and a (1, 1, h) row view, an (n, 1, 1) buffer for the clamped a per
+    channel, an (n, 1, h) view of a scratch (n, h) array) and e_table: e_tilde_q15 *
+    table_gain per channel (Python ints), the table-gain term as in adapt() (None: no table
+    term), its a t_i formed for every channel by one batched matmul."""
     theta3, theta_t3, psi3, rate3, rate_t3, dots, rate_rows, theta_rows, tmp_rows, psi_rows = views
     np.matmul(e_gain, psi3, out=rate3)  # e_tilde gain psi: Q15 x Q30 gain
     n = len(theta_rows)
@@ -132,16 +134,15 @@ def adapt_rows(theta: np.ndarray, e_gain: np.ndarray, shift: int, m0: int, rate:
     np.add(rate, 1 << (shift - 1), out=rate)  # round to nearest, not down: no drift
     np.right_shift(rate, shift, out=rate)  # Q8 bar/s
     if table is not None and e_table is not None:  # the table-gain term, along t (Q15)
-        table_q15, table_col = table
+        table_col, table_row3, a3, tmp3 = table
         np.matmul(psi3, table_col, out=dots)  # t^T psi per channel, Q30
         for ch in range(n):
             a = (e_table[ch] * int(dots[ch, 0, 0])) >> shift  # as adapt(): a Python int
-            a = -TABLE_CLAMP if a < -TABLE_CLAMP else TABLE_CLAMP if a > TABLE_CLAMP else a
-            tp = tmp_rows[ch]
-            np.multiply(table_q15, a, out=tp)
-            np.add(tp, 1 << 29, out=tp)  # rounded, Q8 bar/s
-            np.right_shift(tp, 30, out=tp)
-            np.add(rate_rows[ch], tp, out=rate_rows[ch])
+            a3[ch, 0, 0] = -TABLE_CLAMP if a < -TABLE_CLAMP else TABLE_CLAMP if a > TABLE_CLAMP else a
+        np.matmul(a3, table_row3, out=tmp3)  # a t_i for every channel at once: <= 2^60
+        np.add(tmp3, 1 << 29, out=tmp3)  # rounded, Q8 bar/s
+        np.right_shift(tmp3, 30, out=tmp3)
+        np.add(rate3, tmp3, out=rate3)
     np.matmul(theta3, theta_t3, out=norm2)  # ||theta||^2 per channel, Q16
     m0_2 = m0 * m0
     projected = False

@@ -86,7 +86,8 @@ class FixedOdafnc:
         self.e_gain = np.zeros((n, 1, 1), dtype=np.int64)  # e_tilde * gain per channel (36)
         self.e_odd = [0] * n  # e_tilde * odd_gain per channel
         self.e_table = [0] * n  # e_tilde * table_gain per channel (the table-gain term)
-        self.table = (fc.table_q15, fc.table_q15.reshape(-1, 1))
+        self.table = (fc.table_q15.reshape(-1, 1), fc.table_q15.reshape(1, 1, -1),
+                      np.zeros((n, 1, 1), dtype=np.int64), self.tmp2.reshape(n, 1, h))
         self.acc = np.zeros((n, 1, 1), dtype=np.int64)  # theta^T varphi per channel (41)
         self.norm2 = np.zeros((n, 1, 1), dtype=np.int64)  # ||theta||^2 per channel (37)
         self.dots = np.zeros((n, 1, 1), dtype=np.int64)  # the projection's dot products

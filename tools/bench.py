@@ -2,7 +2,9 @@
 
 Each ECU is driven ACTIVE by the same deterministic raw input sequence (a
 slip error sweeping +-0.1 around a 0.2 reference at a slowly falling speed),
-warmed up, then timed step by step with perf_counter_ns.
+warmed up, then timed step by step with perf_counter_ns, the two ECUs in
+alternating blocks of 100 steps (time_both: a drift of the machine's speed
+falls on both alike).
 
 realtime_factor.in_process: `abs-sim simulate --scenario paper` (the fixed ECU, SecOC on)
 as it runs in a fresh process: its simulated time over the wall time of the run itself
@@ -29,6 +31,7 @@ from ecu.firmware.mode import VALID_ALL
 from ecu.floatref.controller import EcuInputs, FloatOdafnc
 
 RULES = (9, 25, 49, 81)
+BLOCK = 100  # steps of one controller before the other's (time_both)
 CHANNELS = (2, 4)
 
 
@@ -51,31 +54,47 @@ def _percentile(xs: list[float], q: float) -> float:
     return s[min(len(s) - 1, int(math.ceil(q * len(s))) - 1)]
 
 
-def time_fixed(cal: OdafncCalibration, seq, warmup: int) -> list[float]:
-    """Per-step times (us) of the firmware over seq after `warmup` steps."""
+def _fixed_stepper(cal: OdafncCalibration, seq):
+    """A function k -> the time (us) of the firmware's step on seq[k]."""
     fw = FixedOdafnc(derive(cal))
-    times = []
-    for k, (w, v, r, d, ok) in enumerate(seq):
+
+    def one(k: int) -> float:
+        w, v, r, d, ok = seq[k]
         t0 = time.perf_counter_ns()
         fw.step(k, w, v, r, d, ok)
-        if k >= warmup:
-            times.append((time.perf_counter_ns() - t0) / 1000.0)
-    return times
+        return (time.perf_counter_ns() - t0) / 1000.0
+    return one
 
 
-def time_float(cal: OdafncCalibration, seq, warmup: int) -> list[float]:
-    """Per-step times (us) of the float reference on the same (decoded) inputs."""
+def _float_stepper(cal: OdafncCalibration, seq):
+    """A function k -> the time (us) of the float reference's step on seq[k] (decoded)."""
     ecu = FloatOdafnc(cal)
     decoded = [EcuInputs(tuple(x * scaling.WHEEL_SPEED_LSB for x in w), v * scaling.VEHICLE_SPEED_LSB,
                          tuple(x * scaling.SLIP_LSB for x in r), d / scaling.BRAKE_DEMAND_FULL)
                for w, v, r, d, _ in seq]
-    times = []
-    for k, inp in enumerate(decoded):
+
+    def one(k: int) -> float:
+        inp = decoded[k]
         t0 = time.perf_counter_ns()
         ecu.step(inp)
-        if k >= warmup:
-            times.append((time.perf_counter_ns() - t0) / 1000.0)
-    return times
+        return (time.perf_counter_ns() - t0) / 1000.0
+    return one
+
+
+def time_both(cal: OdafncCalibration, seq, warmup: int, block: int = BLOCK) -> tuple[list, list]:
+    """Per-step times (us) of the firmware and of the float reference, each over seq after
+    `warmup` steps, run in alternating blocks of `block` steps: the machine's speed drifting
+    during the run (other load, clock changes) then falls on both alike, and the ratio of
+    their medians stays the ratio of the steps."""
+    fixed, flt = _fixed_stepper(cal, seq), _float_stepper(cal, seq)
+    out_fixed, out_float = [], []
+    for start in range(0, len(seq), block):
+        for one, out in ((fixed, out_fixed), (flt, out_float)):
+            for k in range(start, min(start + block, len(seq))):
+                t = one(k)
+                if k >= warmup:
+                    out.append(t)
+    return out_fixed, out_float
 
 
 def transient_bytes(cal: OdafncCalibration, seq, warmup: int) -> dict:
@@ -152,8 +171,7 @@ def run_bench(steps: int = 5000, scaling_steps: int = 2000, warmup: int = 500) -
     result = {
         "config": {"rules": cal.rules, "channels": cal.channels, "period_ms": cal.period * 1e3,
                    "steps": steps, "warmup": warmup},
-        "ecu_step_us": {"fixed": summary(time_fixed(cal, seq, warmup)),
-                        "float": summary(time_float(cal, seq, warmup))},
+        "ecu_step_us": dict(zip(("fixed", "float"), map(summary, time_both(cal, seq, warmup)))),
         "transient_bytes_per_step": transient_bytes(cal, seq[: warmup + 1000], warmup),
         "realtime_factor": realtime_factor(),
         "scaling": [],
@@ -162,11 +180,10 @@ def run_bench(steps: int = 5000, scaling_steps: int = 2000, warmup: int = 500) -
         for c in CHANNELS:
             cal_hc = replace(cal, sets_per_input=math.isqrt(h), channels=c)
             seq_hc = input_sequence(scaling_steps + warmup, c)
-            result["scaling"].append({
-                "rules": h, "channels": c,
-                "fixed_median_us": statistics.median(time_fixed(cal_hc, seq_hc, warmup)),
-                "float_median_us": statistics.median(time_float(cal_hc, seq_hc, warmup)),
-            })
+            fixed, flt = time_both(cal_hc, seq_hc, warmup)
+            result["scaling"].append({"rules": h, "channels": c,
+                                      "fixed_median_us": statistics.median(fixed),
+                                      "float_median_us": statistics.median(flt)})
     return result
 
 

@@ -31,7 +31,7 @@ from ecu.settings import apply_settings
 from tools.faults import FaultError, node_faults
 from tools.link import BusLink, EcuPort
 from tools.proc import (OneLineParser, add_bus_arguments, add_key_arguments, exit_now, node_key,
-                        positive_number, stop_flag, write_report)
+                        non_negative_number, positive_number, stop_flag, write_report)
 
 
 def parse(argv):
@@ -48,6 +48,10 @@ def parse(argv):
     p.add_argument("--fault", action="append", default=[], metavar="KIND[:ARGS]",
                    help="bus fault on the frames this node receives (lockstep only; tools/faults.py)")
     p.add_argument("--seed", type=int, default=0, help="seed of the fault injector")
+    p.add_argument("--fault-origin", type=non_negative_number, default=0.0, metavar="S",
+                   help="s of the run before the brake application (the scenario's cruise_s, "
+                        "in whole periods as the plant counts them): fault start times count "
+                        "from the brake (abs-sim run passes it)")
     p.add_argument("--ecu-set", action="append", default=[], metavar="NAME=VALUE",
                    help="override one calibration value in its SI unit (repeatable; ecu/settings.py)")
     p.add_argument("--onboard", action="store_true",
@@ -74,7 +78,8 @@ def run(args, bus, node: EcuNode, stop, sent: dict) -> dict:
         for fid, _ in frames:
             sent[str(fid)] = sent.get(str(fid), 0) + 1
 
-    link = BusLink(args.fault, args.seed, node.codec.db, args.period, args.bitrate)
+    link = BusLink(args.fault, args.seed, node.codec.db, args.period, args.bitrate,
+                   origin=round(args.fault_origin / args.period) * args.period)
     if args.mode == "lockstep":  # the period function with the faults (tools/link.py)
         port = EcuPort(node, link)
         while not stop["now"]:

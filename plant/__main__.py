@@ -132,7 +132,8 @@ def run(args, bus, key: bytes | None = None) -> dict:
                      answer_age=0 if args.mode == "lockstep" else TIMEOUT_PERIODS,
                      sensor_faults=sensor_faults(args.fault))
     end_id = codec.by_name[END_OF_CYCLE].frame_id
-    link = BusLink(args.fault, args.seed, codec.db, args.period, args.bitrate)
+    link = BusLink(args.fault, args.seed, codec.db, args.period, args.bitrate,
+                   origin=node.cruise_periods * args.period)
     sent: dict[int, int] = {}
     n_max = int(round(args.max_time / args.period)) + node.cruise_periods  # max_time from t = 0
     missed = 0

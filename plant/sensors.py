@@ -175,8 +175,10 @@ class Sensors:
         self.long_accel = self.accel.value
 
     def _start_faults(self, t: float) -> None:
+        """Start the faults due at t (the plant's time: 0 at the brake application); a start
+        of 0 is the run's first period, a drive before the stop included (as bus faults)."""
         for f in list(self._pending):
-            if t + 1e-12 < f.start:
+            if f.start > 0 and t + 1e-12 < f.start:
                 continue
             self._pending.remove(f)
             if f.kind == "wheel-dead":

@@ -333,3 +333,15 @@ def test_the_link_asks_the_third_node_for_its_periods_in_order():
     with pytest.raises(ValueError, match="period 3 asked for after 1"):
         link.wire(3)
     assert BusLink((parse_fault("drop:0.1"),)).wire(7) == []  # no third node
+
+
+def test_bus_fault_times_count_from_the_brake_after_a_drive():
+    """BusLink's origin (a scenario's cruise_s): a positive start time moves by it, so it
+    counts from the brake application as the traces' time does; a start of 0 (a fault for the
+    whole run) stays at the run's first period."""
+    from tools.faults import parse_fault
+    from tools.link import BusLink
+
+    link = BusLink((parse_fault("burst:ECU:0.3:0.1"), parse_fault("drop:0.1")), origin=0.5)
+    assert [(f.kind, f.start) for f in link.faults] == [("burst", 0.8), ("drop", 0.0)]
+    assert link.injector.faults == link.faults

@@ -753,7 +753,8 @@ def test_log_is_flushed_and_complete_up_to_the_kill(tmp_path, kill):
 #: bus faults in `abs-sim run` (lockstep): each must give exactly what simulate gives
 RUN_FAULTS = [("drop:0.05", "paper"), ("corrupt:0.05", "short"), ("burst:ECU:0.3000001:0.1", "short"),
               ("spoof:VALVE_CMD", "short"), ("flood:0x000:4000:0.2", "short"),
-              ("flood:0x000:3100", "short"), ("fuzz:3000", "short")]
+              ("flood:0x000:3100", "short"), ("fuzz:3000", "short"),
+              ("burst:ECU:0.3000001:0.1", "short-cruise")]
 
 
 @pytest.mark.parametrize("spec, scenario", RUN_FAULTS, ids=[f for f, _ in RUN_FAULTS])
@@ -761,6 +762,10 @@ def test_bus_faults_in_run_equal_simulate(tmp_path, short_toml, spec, scenario):
     """The injector sits in front of each receiving process's validation and the third node's
     frames go out from the plant's connection: the two-process run reproduces simulate."""
     scen = short_toml if scenario == "short" else scenario
+    if scenario == "short-cruise":  # 0.5 s of driving first: the ECU's process learns it
+        scen = tmp_path / "short-cruise.toml"  # from the launcher (--fault-origin)
+        scen.write_text(Path(short_toml).read_text().replace("v0 = 15", "v0 = 15\ncruise_s = 0.5"))
+        scen = str(scen)
     log = tmp_path / "fault.log"
     args = ["--scenario", scen, "--fault", spec, "--seed", "1", "--json"]
     run = _cli_start(["run", *args, "--log", str(log)], tmp_path)

@@ -141,7 +141,8 @@ def run(cfg: RunConfig) -> Trace:
                                                         onboard=cfg.reference == "onboard")
     pending = [PlantInputs((1.0, 1.0), (0.0, 0.0))] * cfg.delay_periods
     n_max = int(round(cfg.max_time / cal.period)) + plant.cruise_periods  # max_time from t = 0
-    link = BusLink(cfg.faults, cfg.seed, codec.db, cal.period, cfg.bitrate)
+    link = BusLink(cfg.faults, cfg.seed, codec.db, cal.period, cfg.bitrate,
+                   origin=plant.cruise_periods * cal.period)
 
     def adjust(inputs: PlantInputs) -> PlantInputs:
         if cfg.track_on_reach:

@@ -332,6 +332,13 @@ def _run_system(cfg: SystemConfig, children: Children | None) -> dict:
         fault_args = [a for spec in cfg.faults for a in ("--fault", spec)]
         if cfg.faults:
             fault_args += ["--seed", str(cfg.seed)]
+        ecu_fault_args = list(fault_args)
+        if cfg.faults:  # the drive before the stop: fault times count from the brake
+            from plant.scenario import load_scenario
+
+            cruise = load_scenario(cfg.scenario).cruise
+            if cruise:
+                ecu_fault_args += ["--fault-origin", repr(cruise)]
         logger = children.start("logger", ["tools.logger", *bus_args, *_log_time_args(cfg),
                                            "--log", cfg.log,
                                            "--stats", str(work / "logger.json"),
@@ -340,7 +347,7 @@ def _run_system(cfg: SystemConfig, children: Children | None) -> dict:
         if not ideal:  # the ECU starts while the logger opens its bus
             kind = cfg.ecu if cfg.controller == "odafnc" else cfg.controller
             settings = [a for spec in cfg.ecu_settings for a in ("--ecu-set", spec)]
-            ecu = children.start("ecu", ["ecu", *bus_args, *fault_args, *settings, "--ecu", kind,
+            ecu = children.start("ecu", ["ecu", *bus_args, *ecu_fault_args, *settings, "--ecu", kind,
                                          "--mode", cfg.mode,
                                          "--stats", str(work / "ecu.json"),
                                          "--ready", str(work / "ecu.ready"), *secoc_args,

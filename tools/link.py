@@ -17,6 +17,7 @@ cycles on its own period clock, t = k times the period.
 """
 from __future__ import annotations
 
+from dataclasses import replace
 from typing import TYPE_CHECKING
 
 from dbc.codec import Codec
@@ -35,8 +36,12 @@ class BusLink:
     `bitrate` (bit/s) is the bus capacity of the flood model, 500 kbit/s unless given."""
 
     def __init__(self, faults=(), seed: int = 0, db=None, period: float = 0.005,
-                 bitrate: int | None = None) -> None:
-        self.faults = bus_faults(faults)
+                 bitrate: int | None = None, origin: float = 0.0) -> None:
+        """`origin`: s of the run before the stop's t = 0 (a scenario's drive, `cruise_s`): a
+        fault's positive start time counts from the brake application, as the traces' time;
+        a start of 0 is the run's first period."""
+        self.faults = tuple(replace(f, start=f.start + origin) if f.start > 0 else f
+                            for f in bus_faults(faults))
         self.period = period
         self.bitrate = bitrate or DEFAULT_BITRATE
         self.injector = FaultInjector(self.faults, seed, self.bitrate, period) if self.faults else None

@@ -29,6 +29,14 @@ def positive_number(text: str) -> float:
     return x
 
 
+def non_negative_number(text: str) -> float:
+    """argparse type: a finite number >= 0 in ASCII digits (nan, inf and '１' are refused)."""
+    x = decimal(text) if not text.startswith("-") else None
+    if x is None or not (math.isfinite(x) and x >= 0.0):
+        raise argparse.ArgumentTypeError(f"must be a finite number >= 0, got {text[:20]!r}")
+    return x
+
+
 def bitrate(text: str) -> int:
     """argparse type: a whole bit rate 1000..10000000 bit/s (CAN FD data phases included)."""
     n = whole(text, 9)

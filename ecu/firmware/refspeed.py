@@ -43,7 +43,8 @@ speed, and over the window's N periods
 
 is the offset, a grade included (a car held at speed on a grade reads
 g sin(grade)); a_m = a_raw / (1 + k g) before the offset. The window closes
-on the brake, a fault or wheels apart, and restarts after roll_max.
+on the brake, a fault or a wheel off the reference, and restarts after
+roll_max.
 
 Plausibility (a real ECU's checks, issue 12 item 5), each latched until reset:
 a wheel reading below (1 - implausible_slip) v for dead_periods while v is
@@ -303,8 +304,8 @@ class RefSpeed:
 
         is the accelerometer's offset, the grade included (a_m: raw 0.001 m/s^2, pitch-
         corrected, before the offset). In Q8: (sum << 8) // N - (dmean x 2^16) // (N
-        accel_to_dv_q8); |sum| < 2^15 x roll_max_periods (2^24), |dmean| < 2^28 (40 m/s): both
-        products < 2^45. The estimate replaces b from roll_min_periods on; a window ends after
+        accel_to_dv_q8); |sum| < 2^15 x roll_max_periods (800) < 2^25, |dmean| < 2^28 (40 m/s):
+        the products < 2^33 and < 2^44. The estimate replaces b from roll_min_periods on; a window ends after
         roll_max_periods (the next one opens, b kept)."""
         rc = self.rc
         if v < rc.check_min_q16:

@@ -67,7 +67,7 @@ class FloatRefSpeed:
         self.probe_still = 0
         self.win = 0.0  # m/s, the probed wheel's highest speed, carried by the accelerometer
         self.roll_count = 0  # periods in the rolling window (0: none open)
-        self.roll_sum = 0.0  # m/s^2, the accelerometer's sum over it (pitch-corrected, raw)
+        self.roll_sum = 0.0  # m/s^2, the accelerometer's sum over it (pitch-corrected, no offset)
         self.roll_start = 0.0  # m/s, the wheels' mean speed at its start
 
     def step(self, wheel_speed, accel: float, wheel_valid: bool, accel_valid: bool,

@@ -64,3 +64,20 @@ def test_a_plant_whose_ecu_never_answers_exits_1(tmp_path):
     assert proc.returncode == 1, proc.stderr
     assert "plant: the ECU never answered" in proc.stderr and "Traceback" not in proc.stderr
     assert "lockstep ECU cycle(s) missed" in proc.stderr
+
+
+def test_a_grade_braked_from_t_0_is_warned_about(tmp_path, capsys):
+    """A graded scenario without a drive before the stop runs, with a warning that the ECU
+    cannot learn the grade (docs/ASSUMPTIONS.md, "Reference speed"); with `cruise_s`, or for a
+    bound (no ECU), none."""
+    graded = 'name = "graded"\nv0 = 8.0\ngrade_percent = -5.0\n[[segment]]\nsurface = "dry"\n'
+    for text, controller, warned in ((graded, "odafnc", True),
+                                     (graded.replace("v0 = 8.0", "v0 = 8.0\ncruise_s = 1.0"),
+                                      "odafnc", False),
+                                     (graded, "ideal-actuator", False)):
+        path = tmp_path / "graded.toml"
+        path.write_text(text)
+        assert main(["simulate", "--scenario", str(path), "--controller", controller,
+                     "--json"]) == 0
+        err = capsys.readouterr().err
+        assert ("a road grade of -5 % braked from t = 0 (no cruise_s)" in err) is warned, err

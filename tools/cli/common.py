@@ -25,6 +25,18 @@ def scenario(spec: str):
         raise UsageError(f"bad scenario: {exc}") from None
 
 
+def warn_grade_without_drive(sc, controller: str) -> None:
+    """A warning on stderr for a graded scenario braked from t = 0 (no `cruise_s`) run with an
+    ECU: the ECU cannot learn the grade before the stop (docs/ASSUMPTIONS.md, "Reference
+    speed"), so its reference speed drifts by the grade's integral."""
+    grade = dict(sc.vehicle).get("grade", 0.0)
+    if grade and not sc.cruise and controller not in ("ideal", "ideal-actuator"):
+        print(f"abs-sim: warning: a road grade of {100 * grade:g} % braked from t = 0 (no "
+              "cruise_s): the ECU has no drive before the stop to learn the grade from, and its "
+              "reference speed drifts by the grade's integral (docs/ASSUMPTIONS.md, \"Reference "
+              "speed\"; cruise_s = 1 gives it one)", file=sys.stderr)
+
+
 def reference(text: str) -> str:
     """argparse type of --reference: table | optimizer | onboard | fixed:X."""
     try:

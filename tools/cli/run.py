@@ -7,7 +7,8 @@ import sys
 
 from tools.proc import bitrate, positive_number
 from tools.cli.common import (UsageError, add_json, add_plot, add_run_options, calibration,
-                              faults, run_reference, plot_dir, report_run, scenario)
+                              faults, run_reference, plot_dir, report_run, scenario,
+                              warn_grade_without_drive)
 from tools.closedloop import BOUNDS, RunConfig
 
 #: Timestamps of the run's log: the simulated time of each frame, or the wall clock.
@@ -63,6 +64,7 @@ def _do_run(args) -> int:
     from tools.launcher import LaunchError, ReplyTimeout, fault_meta, run_system
 
     sc = scenario(args.scenario)
+    warn_grade_without_drive(sc, args.controller)
     cal = calibration(args.ecu_set)
     if not 0 <= args.hub_port <= 65535:
         raise UsageError(f"--hub-port must be 0..65535, got {args.hub_port}")

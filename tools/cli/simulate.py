@@ -4,7 +4,8 @@ from __future__ import annotations
 import sys
 
 from tools.cli.common import (UsageError, add_json, add_plot, add_run_options, calibration,
-                              faults, run_reference, plot_dir, report_run, scenario)
+                              faults, run_reference, plot_dir, report_run, scenario,
+                              warn_grade_without_drive)
 from tools.closedloop import RunConfig, run
 
 
@@ -18,6 +19,7 @@ def _do_simulate(args) -> int:
     cfg = RunConfig(scenario(args.scenario), args.controller, args.reference, args.ecu,
                     calibration=calibration(args.ecu_set), faults=parsed, seed=args.seed,
                     secoc=not args.no_secoc)
+    warn_grade_without_drive(cfg.scenario, cfg.controller)
     if args.no_secoc:
         print("abs-sim: warning: SecOC off (--no-secoc): control frames are not authenticated; "
               "a node on the bus can forge them", file=sys.stderr)

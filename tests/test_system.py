@@ -573,7 +573,11 @@ def _realtime(tmp_path: Path, args: list[str]) -> tuple[Done, dict]:
         if stale:
             assert f"abs-sim: warning: {stale} period(s) whose latest valve command answered" \
                 in done.err, done.err
-        assert plant["late_commands_applied"] >= 0  # reported: commands applied a period late
+        late = plant["late_commands_applied"]  # commands applied a period or more late
+        if "--json" in args:  # the run's JSON says so, when there were any
+            assert json.loads(done.out).get("late_commands_applied", 0) == late, done.out
+        elif late:
+            assert re.search(rf"late commands applied\s+{late} periods", done.out), done.out
         if ecu["rx_counts"]["timeout"] <= len(INPUTS) and not stale:
             assert 2 not in [row[15] for row in plant["rows"]], "FAILSAFE without a timeout"
             return done, ecu

@@ -236,6 +236,8 @@ def fault_meta(result: dict) -> dict:
             "valve_commands_accepted": plant.get("valve_commands_accepted", 1),
             "secoc": plant.get("secoc") is not None,
             "secoc_nodes": {"plant": plant.get("secoc"), "ecu": ecu.get("secoc")}}
+    if plant.get("late_commands_applied"):  # realtime: replies that came a period or more late
+        meta["late_commands_applied"] = plant["late_commands_applied"]
     if "third_node" in plant:
         meta["third_node"] = {"sent": plant["third_node"]["sent"],
                               "accepted": {"ecu": ecu.get("third_node_accepted"),

@@ -34,6 +34,8 @@ def kpi_rows(k: dict) -> list[tuple[str, str]]:
         ("missed ECU cycles", fmt(k.get("missed_cycles"))),
         ("stale commands refused", fmt(k.get("stale_commands_refused"))),
     ]
+    if k.get("late_commands_applied"):  # realtime: one period of actuation delay each
+        rows.append(("late commands applied", fmt(k["late_commands_applied"], " periods")))
     if k.get("vehicle_speed_error_rms") is not None:
         rows.append(("vehicle speed error RMS", fmt(k["vehicle_speed_error_rms"])))
     if k.get("slip_overshoot_at_jumps") is not None:
@@ -121,6 +123,8 @@ def run_kpis(trace, cfg, has_ecu: bool) -> dict:
     k["plant_fallback_periods"] = trace.meta.get("fallback_periods", 0)
     k["missed_cycles"] = trace.meta.get("missed_cycles", 0)
     k["stale_commands_refused"] = trace.meta.get("stale_commands_refused", 0)
+    if "late_commands_applied" in trace.meta:  # realtime only: a reply answered an earlier period
+        k["late_commands_applied"] = trace.meta["late_commands_applied"]
     if has_ecu:
         k["ecu_answered"] = trace.meta.get("valve_commands_accepted", 1) > 0
         k["secoc"] = trace.meta.get("secoc", True)  # False: --no-secoc, frames not authenticated

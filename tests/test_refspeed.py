@@ -315,7 +315,7 @@ HELDOUT = Path(__file__).parent / "data" / "heldout"
 #: a stop shows it (the rolling window; docs/ASSUMPTIONS.md, "Reference speed": known limit)
 GRADE_LIMIT = pytest.mark.xfail(strict=True, reason="a grade braked from t = 0, no drive before: "
                                 "the offset until the first probe (vehicle_speed_error_rms "
-                                "0.05-0.29)")
+                                "0.05-0.22)")
 HELDOUT_CASES = [
     "heldout-bias-dry-ice", "heldout-ice-35", "heldout-snow-25",
     pytest.param("heldout-wet-downhill", marks=GRADE_LIMIT),

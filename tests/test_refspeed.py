@@ -324,6 +324,9 @@ HELDOUT_CASES = [
     # grades after 1..2 s of driving (written before the rolling window, run once for its table)
     "heldout-cruise-snow-downhill", "heldout-cruise-ice-wet-uphill",
     "heldout-cruise-wet-ice-downhill",
+    # an accelerometer mounted 1.75 deg nose-up (+0.3 m/s^2), after 1 s of driving (written
+    # after the window, run once; without the drive: 1.064 x the bound, speed error 0.23)
+    "heldout-cruise-tilted-sensor",
 ]
 
 

@@ -575,7 +575,13 @@ def _realtime(tmp_path: Path, args: list[str]) -> tuple[Done, dict]:
                 in done.err, done.err
         late = plant["late_commands_applied"]  # commands applied a period or more late
         if "--json" in args:  # the run's JSON says so, when there were any
-            assert json.loads(done.out).get("late_commands_applied", 0) == late, done.out
+            k = json.loads(done.out)
+            assert k.get("late_commands_applied", 0) == late, done.out
+            # FAILSAFE entries: the stop's (the plant's rows), those after its end apart
+            modes = [row[15] for row in plant["rows"]]
+            in_stop = sum(1 for i, m in enumerate(modes) if m == 2 and (i == 0 or modes[i - 1] != 2))
+            assert k["failsafe_entries"] == in_stop, (k, in_stop)
+            assert k["failsafe_entries"] + k.get("failsafe_after_stop", 0) == ecu["failsafe_entries"]
         elif late:
             assert re.search(rf"late commands applied\s+{late} periods", done.out), done.out
         if ecu["rx_counts"]["timeout"] <= len(INPUTS) and not stale:

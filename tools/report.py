@@ -34,6 +34,8 @@ def kpi_rows(k: dict) -> list[tuple[str, str]]:
         ("missed ECU cycles", fmt(k.get("missed_cycles"))),
         ("stale commands refused", fmt(k.get("stale_commands_refused"))),
     ]
+    if k.get("failsafe_after_stop"):  # realtime: the ECU's inputs timed out after the plant's end
+        rows.append(("FAILSAFE after the stop", fmt(k["failsafe_after_stop"])))
     if k.get("late_commands_applied"):  # realtime: one period of actuation delay each
         rows.append(("late commands applied", fmt(k["late_commands_applied"], " periods")))
     if k.get("vehicle_speed_error_rms") is not None:
@@ -125,6 +127,8 @@ def run_kpis(trace, cfg, has_ecu: bool) -> dict:
     k["stale_commands_refused"] = trace.meta.get("stale_commands_refused", 0)
     if "late_commands_applied" in trace.meta:  # realtime only: a reply answered an earlier period
         k["late_commands_applied"] = trace.meta["late_commands_applied"]
+    if "failsafe_after_stop" in trace.meta:  # realtime only: the ECU's inputs after the plant's end
+        k["failsafe_after_stop"] = trace.meta["failsafe_after_stop"]
     if has_ecu:
         k["ecu_answered"] = trace.meta.get("valve_commands_accepted", 1) > 0
         k["secoc"] = trace.meta.get("secoc", True)  # False: --no-secoc, frames not authenticated

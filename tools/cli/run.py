@@ -101,6 +101,16 @@ def _do_run(args) -> int:
     trace.meta.update(theta_meta(cfg.calibration, ecu_report.get("theta_initial"),
                                  ecu_report.get("theta_final")))
     trace.meta.update(fault_meta(result))  # FAILSAFE entries, fallback and missed cycles
+    if args.mode == "realtime" and trace.meta.get("failsafe_entries"):
+        # the ECU's clock runs on after the plant's last period, and its inputs then time out:
+        # a FAILSAFE after the stop. The JSON counts the stop's entries (as the warning and the
+        # exit status do) and gives the later ones apart
+        from tools.report import failsafe_in_stop
+
+        during = failsafe_in_stop(trace)
+        if trace.meta["failsafe_entries"] > during:
+            trace.meta["failsafe_after_stop"] = trace.meta["failsafe_entries"] - during
+            trace.meta["failsafe_entries"] = during
     attach_onboard(trace, ecu_report.get("onboard_reference"))  # --reference onboard
     if bus:  # what the faults did, as simulate reports it
         trace.meta["faults"] = [str(f) for f in parsed]

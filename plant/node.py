@@ -119,15 +119,19 @@ class PlantNode:
         self.mode = 0
         self.stopped = False
 
+    def _before_brake(self, t: float) -> bool:
+        """Whether time t is a period of the drive before the stop (t < 0, to half a period)."""
+        return t < -0.5 * self.period
+
     @property
     def cruising(self) -> bool:
         """True in the periods before the brake application (t < 0: `cruise_s`)."""
-        return self.out.t < -0.5 * self.period
+        return self._before_brake(self.out.t)
 
     def _outputs(self, state):
         """The plant's outputs; while cruising the car holds its speed (acceleration 0)."""
         out = self.plant.outputs(state)
-        return replace(out, accel=0.0) if state.t < -0.5 * self.period else out
+        return replace(out, accel=0.0) if self._before_brake(state.t) else out
 
     def outgoing(self) -> list:
         """The frames of period k, WHEEL_SPEEDS last."""
@@ -294,7 +298,7 @@ class PlantNode:
                           *self._estimates()))
         s = self.state
         t, x = s.t + self.period, s.x + s.v * self.period
-        if t > -0.5 * self.period:  # the brake application: the stop's t = 0, x = 0
+        if not self._before_brake(t):  # the brake application: the stop's t = 0, x = 0
             t, x = 0.0, 0.0
             self.brake_demand = self.demand
         self.state = replace(s, t=t, x=x)

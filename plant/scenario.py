@@ -47,7 +47,7 @@ _SEGMENT_KEYS = ("surface", "mu0", "png", "locked_ratio", "optimal_slip", "durat
 _V0_MAX = 70.0  # m/s
 _MASS_RANGE = (300.0, 5000.0)  # kg
 _MU0_MAX = 2.0
-_CRUISE_MAX = 60.0  # s
+CRUISE_RANGE = (0.0, 60.0)  # s, of the `cruise_s` key
 
 
 class ScenarioError(ValueError):
@@ -195,8 +195,9 @@ def parse_scenario(data: dict, source: str) -> Scenario:
         raise _fail(source, "name", f"must be a non-empty string, got {name!r}")
     v0 = _positive(data["v0"], "v0", source, upper=_V0_MAX)
     cruise = _number(data.get("cruise_s", 0.0), "cruise_s", source)
-    if not 0.0 <= cruise <= _CRUISE_MAX:
-        raise _fail(source, "cruise_s", f"must be in [0, {_CRUISE_MAX:g}], got {cruise!r}")
+    lo, hi = CRUISE_RANGE
+    if not lo <= cruise <= hi:
+        raise _fail(source, "cruise_s", f"must be in [{lo:g}, {hi:g}], got {cruise!r}")
     mass = _number(data.get("mass_kg", DEFAULT_PARAMS.mass_kg), "mass_kg", source)
     lo, hi = _MASS_RANGE
     if not lo <= mass <= hi:

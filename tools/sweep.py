@@ -21,7 +21,8 @@ from typing import Any, Callable
 
 import numpy as np
 
-from plant.scenario import VEHICLE_KEYS, Scenario, parse_scenario, parse_toml, read_toml_file
+from plant.scenario import (CRUISE_RANGE, VEHICLE_KEYS, Scenario, parse_scenario, parse_toml,
+                            read_toml_file)
 from plant.surfaces import SURFACES
 
 #: The built-in distributions (package data of `tools`).
@@ -36,12 +37,12 @@ NUMERIC: dict[str, tuple[str, tuple[float, float]]] = {
     "segment_duration_s": ("road", (0.05, 30.0)),
     "period_ms": ("ecu", (4.0, 10.0)),
     "grade_percent": ("road", VEHICLE_KEYS["grade_percent"][2]),
-    "cruise_s": ("road", (0.0, 60.0)),
+    "cruise_s": ("road", CRUISE_RANGE),
 }
 #: Parameters a config may leave out (a config from before them still reads): their fixed value.
 OPTIONAL = {"grade_percent": 0.0, "cruise_s": 0.0}
-#: The scenario keys of a Sample beyond its car's (written only when not 0).
-ROAD_KEYS = ("grade_percent", "cruise_s")
+#: The scenario keys of a Sample beyond its car's (written only when not 0): the optional ones.
+ROAD_KEYS = tuple(OPTIONAL)
 #: The parameters drawn from a list of values: section, and the check of one value.
 CHOICES = {"segments": "road", "surface": "road", "fault": "faults"}
 SECTIONS = ("vehicle", "road", "ecu", "faults")

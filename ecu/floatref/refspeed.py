@@ -131,8 +131,7 @@ class FloatRefSpeed:
         wheels = [vw[i] for i in range(self.channels) if wheel_valid and not self.failed[i]]
         v_w = max(wheels) if wheels else -1.0
         usable = accel_valid and not self.accel_stuck
-        if released and usable and wheels and len(wheels) == self.channels \
-                and not self.wheels_failed():
+        if released and usable and wheel_valid and not self.wheels_failed():
             self._roll(accel / (1.0 + rc.pitch_gradient * GRAVITY), wheels, v)
         else:
             self.roll_count = 0

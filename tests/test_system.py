@@ -757,7 +757,11 @@ def test_log_is_flushed_and_complete_up_to_the_kill(tmp_path, kill):
         ecu = json.loads((work / "ecu.json").read_text())
         assert ecu["sent"] and all(logged[fid] >= n for fid, n in ecu["sent"].items()), ecu["sent"]
     else:
-        assert "logger: lost the bus" in done.err and done.json()["stopping_distance_m"] > 100
+        # plain braking from the plant's loss of the bus (1.0-1.5 s, by the load): the wheels
+        # lock and the stop is longer than ABS's 83.9 m (plain braking throughout: 113.6 m)
+        k = done.json()
+        assert "logger: lost the bus" in done.err, done.err
+        assert k["stopping_distance_m"] > 90 and k["wheel_lock_s"] > 3, k
 
 
 #: bus faults in `abs-sim run` (lockstep): each must give exactly what simulate gives

@@ -53,7 +53,7 @@ from ecu.firmware import mode as modes
 from ecu.firmware.adaptation import adapt
 from ecu.firmware.calibration_q import derive
 from ecu.firmware.controller import FixedOdafnc
-from ecu.firmware.fuzzy_basis import basis, filter_update
+from ecu.firmware.fuzzy_basis import basis, filter_update, filter_weights
 from ecu.calibration import DEFAULT_CALIBRATION
 
 WARMUP = 500
@@ -218,6 +218,7 @@ def _projection_peak(sets: int) -> tuple[int, int]:
     psi[:] = varphi
     rule = int(np.argmax(psi))  # the central rule
     assert int(psi[rule]) > 0
+    weights = filter_weights(fc.filt_a_q15)
 
     def projected_update():
         theta[:] = 0
@@ -225,7 +226,7 @@ def _projection_peak(sets: int) -> tuple[int, int]:
         # e_tilde > 0 and psi >= 0 with psi[rule] > 0: the update points outward
         norm = adapt(theta, 20000, psi, fc.adapt_gain, fc.adapt_shift, fc.m0, ctl.rate, ctl.tmp)
         assert norm <= fc.m0
-        filter_update(psi, varphi, fc.filt_a_q15, ctl.tmp)
+        filter_update(psi, varphi, weights, ctl.tmp)
 
     return _traced_peak(projected_update)
 
@@ -263,6 +264,7 @@ def _odd_update_peak(sets: int) -> tuple[int, int]:
     psi[:] = varphi
     assert np.any(psi != psi_rev)
     rule = int(np.argmax(psi))
+    weights = filter_weights(fc.filt_a_q15)
 
     def odd_update():
         theta[:] = 0
@@ -270,7 +272,7 @@ def _odd_update_peak(sets: int) -> tuple[int, int]:
         norm = adapt(theta, 20000, psi, fc.adapt_gain, fc.adapt_shift, fc.m0, ctl.rate, ctl.tmp,
                      psi_rev, fc.odd_gain)
         assert norm <= fc.m0
-        filter_update(psi, varphi, fc.filt_a_q15, ctl.tmp)
+        filter_update(psi, varphi, weights, ctl.tmp)
 
     return _traced_peak(odd_update)
 

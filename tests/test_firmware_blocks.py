@@ -105,6 +105,7 @@ from ecu.firmware.fuzzy_basis import (
     basis,
     exp_neg,
     filter_update,
+    filter_weights,
     normalised_memberships,
 )
 from ecu.firmware.pressure_estimate import advance_q8, approach_q8
@@ -292,7 +293,7 @@ def test_filter_over_a_sequence():
     bf.reset(phis[0] / Q15, CAL.b1)
     fixed, ref = [], []
     for varphi in phis:
-        filter_update(psi, varphi, FC.filt_a_q15, tmp)
+        filter_update(psi, varphi, filter_weights(FC.filt_a_q15), tmp)
         bf.update(varphi / Q15)
         fixed.append(psi.copy())
         ref.append(bf.phi * CAL.b1 * Q15)
@@ -517,7 +518,7 @@ def test_adaptation_over_a_sequence(amplitude):
     for e, varphi in zip(e_seq, phis):
         norm_f.append(step(theta, int(e), psi))
         theta_r = ref_adapt(theta_r, e / Q15, psi / Q15 / CAL.b1, CAL.gamma, M0_PA, CAL.period)
-        filter_update(psi, varphi, FC.filt_a_q15, tmp)
+        filter_update(psi, varphi, filter_weights(FC.filt_a_q15), tmp)
         fixed.append(theta.copy())
         ref.append(theta_r / BAR * Q8)
         norm_r.append(float(np.linalg.norm(theta_r)) / BAR * Q8)
@@ -603,7 +604,7 @@ def test_odd_adaptation_over_a_sequence():
         assert int(np.dot(theta, theta)) <= FC_ODD.m0 * FC_ODD.m0
         theta_r = ref_adapt(theta_r, e / Q15, psi / Q15 / CAL_ODD.b1, CAL_ODD.gamma,
                             FC_ODD.m0 / Q8 * BAR, CAL_ODD.period, CAL_ODD.odd_ratio)
-        filter_update(psi, varphi, FC_ODD.filt_a_q15, tmp)
+        filter_update(psi, varphi, filter_weights(FC_ODD.filt_a_q15), tmp)
         fixed.append(theta.copy())
         ref.append(theta_r / BAR * Q8)
         norm_r.append(float(np.linalg.norm(ref[-1])))

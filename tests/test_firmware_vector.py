@@ -88,6 +88,7 @@ def test_adapt_rows_equal_adapt_per_channel_on_and_off_the_ball(odd: float, tabl
         psi0 = rng.integers(0, 1 << 15, (n, h)).astype(np.int64)
         e_t = [int(v) for v in rng.integers(-(1 << 16), 1 << 16, n)]
         ctl.theta[:] = theta0
+        ctl.norm2[:, 0, 0] = [int(np.dot(row, row)) for row in theta0]  # as the step keeps it
         ctl.psi[:] = psi0
         for ch in range(n):
             ctl.e_gain[ch, 0, 0] = e_t[ch] * fc.adapt_gain

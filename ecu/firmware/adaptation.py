@@ -47,6 +47,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ecu.firmware.operands import ROUND_Q30, SHIFT_Q30
 from ecu.firmware.satmath import isqrt_nonneg
 
 TABLE_CLAMP = 1 << 45  # |a| of the table term (Q8 bar/s x 2^15 per unit of t): int64 bound
@@ -114,15 +115,20 @@ def adapt_rows(theta: np.ndarray, e_gain: np.ndarray, shift: int, m0: int, rate:
     e_gain: (n, 1, 1) buffer of e_tilde_q15 * gain per channel (multiplied in by a batched
     matmul: numpy 2's broadcasting of a column buffers the whole array); e_odd: a list of
     e_tilde_q15 * odd_gain per channel (None: no odd term), with psi_rev_rows the reversed
-    rows of psi; norm2: an (n, 1, 1) buffer; views (made at init): (theta3 (n, 1, h),
+    rows of psi; norm2: an (n, 1, 1) buffer holding ||theta||^2 per channel on entry and
+    the new theta's on return (the caller keeps it between calls and sets it with theta:
+    FixedOdafnc.reset); views (made at init): (theta3 (n, 1, h),
     theta_t3 (n, h, 1), psi3 (n, 1, h), rate3 (n, 1, h), and the rows of rate, theta, tmp
     and psi); dots: an (n, 1, 1) buffer for the rare branches' dot products (a batched
-    matmul: np.dot of int64 vectors allocates a 5 kB temporary); table: (table_q15 as an
+    matmul: np.dot of int64 vectors allocates a 5 kB temporary), an (n, 1, h) scratch view,
+    an (n, 1, 1) buffer for the scaling onto the ball, and 2^(shift-1) and shift as
+    operands (ecu/firmware/operands.py); table: (table_q15 as an
     (h, 1) column and a (1, 1, h) row view, an (n, 1, 1) buffer for the clamped a per
     channel, an (n, 1, h) view of a scratch (n, h) array) and e_table: e_tilde_q15 *
     table_gain per channel (Python ints), the table-gain term as in adapt() (None: no table
     term), its a t_i formed for every channel by one batched matmul."""
-    theta3, theta_t3, psi3, rate3, rate_t3, dots, rate_rows, theta_rows, tmp_rows, psi_rows = views
+    (theta3, theta_t3, psi3, rate3, rate_t3, dots, rate_rows, theta_rows, tmp_rows, psi_rows,
+     tmp3, scale3, round_op, shift_op) = views
     np.matmul(e_gain, psi3, out=rate3)  # e_tilde gain psi: Q15 x Q30 gain
     n = len(theta_rows)
     if e_odd is not None and psi_rev_rows is not None:  # the odd-part term of the extension
@@ -131,52 +137,62 @@ def adapt_rows(theta: np.ndarray, e_gain: np.ndarray, shift: int, m0: int, rate:
             np.subtract(psi_rows[ch], psi_rev_rows[ch], out=tp)
             np.multiply(tp, e_odd[ch], out=tp)
             np.add(rate_rows[ch], tp, out=rate_rows[ch])
-    np.add(rate, 1 << (shift - 1), out=rate)  # round to nearest, not down: no drift
-    np.right_shift(rate, shift, out=rate)  # Q8 bar/s
+    np.add(rate, round_op, out=rate)  # + 2^(shift-1): round to nearest, not down: no drift
+    np.right_shift(rate, shift_op, out=rate)  # >> shift: Q8 bar/s
     if table is not None and e_table is not None:  # the table-gain term, along t (Q15)
-        table_col, table_row3, a3, tmp3 = table
+        table_col, table_row3, a3, _ = table
         np.matmul(psi3, table_col, out=dots)  # t^T psi per channel, Q30
         for ch in range(n):
-            a = (e_table[ch] * int(dots[ch, 0, 0])) >> shift  # as adapt(): a Python int
+            a = (e_table[ch] * dots.item(ch)) >> shift  # as adapt(): a Python int
             a3[ch, 0, 0] = -TABLE_CLAMP if a < -TABLE_CLAMP else TABLE_CLAMP if a > TABLE_CLAMP else a
         np.matmul(a3, table_row3, out=tmp3)  # a t_i for every channel at once: <= 2^60
-        np.add(tmp3, 1 << 29, out=tmp3)  # rounded, Q8 bar/s
-        np.right_shift(tmp3, 30, out=tmp3)
+        np.add(tmp3, ROUND_Q30, out=tmp3)  # rounded, Q8 bar/s
+        np.right_shift(tmp3, SHIFT_Q30, out=tmp3)
         np.add(rate3, tmp3, out=rate3)
-    np.matmul(theta3, theta_t3, out=norm2)  # ||theta||^2 per channel, Q16
-    m0_2 = m0 * m0
+    m0_2 = m0 * m0  # norm2: ||theta||^2 per channel on entry (Q16), the last call's
     projected = False
     for ch in range(n):
-        if int(norm2[ch, 0, 0]) >= m0_2:  # (37): remove the outward component
+        if norm2.item(ch) >= m0_2:  # (37): remove the outward component
             th, rt, tp = theta_rows[ch], rate_rows[ch], tmp_rows[ch]
             if not projected:  # theta^T rate of every channel, once
                 np.matmul(theta3, rate_t3, out=dots)
                 projected = True
-            outward = int(dots[ch, 0, 0])
+            outward = dots.item(ch)
             if outward > 0:
-                f_q30 = (outward << 30) // int(norm2[ch, 0, 0])
+                f_q30 = (outward << 30) // norm2.item(ch)
                 np.multiply(th, f_q30, out=tp)
                 np.right_shift(tp, 30, out=tp)
                 np.subtract(rt, tp, out=rt)
     np.add(theta, rate, out=theta)
     np.matmul(theta3, theta_t3, out=norm2)
+    # back onto the ball, as adapt(), every channel in one set of calls: a channel inside
+    # the ball gets s = 2^30, for which both scalings below are exactly the identity
+    # ((theta 2^30 + 2^29) >> 30 = theta; sign(theta) (|theta 2^30| >> 30) = theta)
+    if _ball_scales(norm2, scale3, m0, m0_2, 0):  # rounded: s = m0 / ||theta|| in Q30
+        np.matmul(scale3, theta3, out=tmp3)  # |theta_i s| < 2^63 (module docstring)
+        np.add(tmp3, ROUND_Q30, out=tmp3)
+        np.right_shift(tmp3, SHIFT_Q30, out=theta3)
+        np.matmul(theta3, theta_t3, out=norm2)
+        if _ball_scales(norm2, scale3, m0, m0_2, 1):  # a hair outside: truncated toward 0
+            np.matmul(scale3, theta3, out=tmp3)
+            np.sign(theta, out=theta)
+            np.absolute(tmp3, out=tmp3)
+            np.right_shift(tmp3, SHIFT_Q30, out=tmp3)
+            np.multiply(theta3, tmp3, out=theta3)
+            np.matmul(theta3, theta_t3, out=norm2)
     for ch in range(n):
-        n2 = int(norm2[ch, 0, 0])
-        if n2 > m0_2:  # back onto the ball, as adapt()
-            th, tp = theta_rows[ch], tmp_rows[ch]
-            s_q30 = (m0 << 30) // isqrt_nonneg(n2)
-            np.multiply(th, s_q30, out=th)
-            np.add(th, 1 << 29, out=th)
-            np.right_shift(th, 30, out=th)
-            np.matmul(theta3, theta_t3, out=dots)  # row ch is the one that changed
-            n2 = int(dots[ch, 0, 0])
-            if n2 > m0_2:
-                s_q30 = (m0 << 30) // (isqrt_nonneg(n2) + 1)
-                np.multiply(th, s_q30, out=th)
-                np.absolute(th, out=tp)
-                np.right_shift(tp, 30, out=tp)
-                np.sign(th, out=th)
-                np.multiply(th, tp, out=th)
-                np.matmul(theta3, theta_t3, out=dots)
-                n2 = int(dots[ch, 0, 0])
-        out[ch] = isqrt_nonneg(n2)
+        out[ch] = isqrt_nonneg(norm2.item(ch))
+
+
+def _ball_scales(norm2: np.ndarray, scale3: np.ndarray, m0: int, m0_2: int, extra: int) -> bool:
+    """Per channel into scale3 (n, 1, 1): (m0 << 30) // (isqrt(||theta||^2) + extra) (Q30,
+    at most 2^30) where ||theta||^2 > m0^2, else 2^30 (no change); True if any was outside."""
+    outside = False
+    for ch in range(len(scale3)):
+        n2 = norm2.item(ch)
+        if n2 > m0_2:
+            scale3[ch, 0, 0] = (m0 << 30) // (isqrt_nonneg(n2) + extra)
+            outside = True
+        else:
+            scale3[ch, 0, 0] = 1 << 30
+    return outside

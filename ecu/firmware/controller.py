@@ -38,8 +38,10 @@ import numpy as np
 from ecu.firmware import mode as modes
 from ecu.firmware.adaptation import adapt, adapt_rows
 from ecu.firmware.control_law import control_acc_q8, dot_rows, schedule_q8
-from ecu.firmware.fuzzy_basis import BasisBatch, BasisWork, basis, basis_rows, filter_update, set_inputs
+from ecu.firmware.fuzzy_basis import (BasisBatch, BasisWork, basis, basis_rows, filter_update,
+                                      filter_weights, set_inputs)
 from ecu.firmware.observer import output_error, update
+from ecu.firmware.operands import operand
 from ecu.firmware.output import EcuOutput
 from ecu.firmware.peak_slip import PeakSlip
 from ecu.firmware.pressure_estimate import advance_q8
@@ -95,7 +97,10 @@ class FixedOdafnc:
         self.adapt_views = (self.theta3, self.theta.reshape(n, h, 1), self.psi.reshape(n, 1, h),
                             self.rate2.reshape(n, 1, h), self.rate2.reshape(n, h, 1), self.dots,
                             [self.rate2[i] for i in range(n)],
-                            self.theta_rows, [self.tmp2[i] for i in range(n)], self.psi_rows)
+                            self.theta_rows, [self.tmp2[i] for i in range(n)], self.psi_rows,
+                            self.tmp2.reshape(n, 1, h), np.zeros((n, 1, 1), dtype=np.int64),
+                            operand(1 << (fc.adapt_shift - 1)), operand(fc.adapt_shift))
+        self.filter_weights = filter_weights(fc.filt_a_q15)  # (34)
         self.e_tilde = [0] * n
         self.e1 = [0] * n
         self.reset()
@@ -114,6 +119,7 @@ class FixedOdafnc:
             for j in range(len(hb)):  # before t = 0: de-energised
                 hb[j] = DUTY_FULL
                 hd[j] = 0
+        np.matmul(self.theta3, self.adapt_views[1], out=self.norm2)  # ||theta||^2, as (36) keeps it
         norm0 = isqrt_nonneg(int(np.dot(fc.theta0, fc.theta0)))
         for ch in range(fc.channels):
             self.out.theta_norm_q8[ch] = norm0
@@ -184,7 +190,7 @@ class FixedOdafnc:
             u_list = out.u_q8
             for ch in range(n):
                 v_r = robust_term(e_tildes[ch], fc.rho, fc.rho_over_alpha)  # (42)
-                u = control_acc_q8(int(self.acc[ch, 0, 0]), v_r, fc.u_limit)  # (41)
+                u = control_acc_q8(self.acc.item(ch), v_r, fc.u_limit)  # (41)
                 if fc.speed_scheduling:
                     u = schedule_q8(u, speed_raw, fc.sched_gain, SCHED_SHIFT, fc.u_limit)
                 u_list[ch] = u
@@ -195,7 +201,7 @@ class FixedOdafnc:
                        self.adapt_views, self.psi_rev_rows, self.e_odd if fc.odd_gain else None,
                        out.theta_norm_q8, self.table,
                        self.e_table if fc.table_gain else None)  # (36)-(37)
-            filter_update(self.psi, varphi, fc.filt_a_q15, self.tmp2)  # (34)
+            filter_update(self.psi, varphi, self.filter_weights, self.tmp2)  # (34)
         mb, md = fc.build_delay_periods, fc.dump_delay_periods
         for ch in range(n):
             if active:

@@ -34,6 +34,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ecu.firmware.operands import ROUND_Q15, SHIFT_Q15, operand
 from ecu.firmware.qformat import Q15, Q15_SHIFT
 from ecu.firmware.satmath import sat
 EXP_LUT_ENTRIES = 16 * 64  # exp(-r) tabulated for r in [0, 16) in steps of 1/64
@@ -105,17 +106,24 @@ def basis(x1_q15: int, x2_q10: int, fc, w: BasisWork) -> np.ndarray:
     # product inference (28): varphi_ab = n1_a n2_b, as a (sets x 1) @ (1 x sets) product
     # (exact in int64; np.multiply.outer with out= allocates an h-sized buffer per call)
     np.matmul(w.n1_col, w.n2_row, out=w.varphi_grid)
-    np.right_shift(w.varphi, Q15_SHIFT, out=w.varphi)
+    np.right_shift(w.varphi, SHIFT_Q15, out=w.varphi)
     return w.varphi
 
 
-def filter_update(psi: np.ndarray, varphi: np.ndarray, a_q15: int, tmp: np.ndarray) -> None:
-    """Eq. (34): psi = b1 L^-1(s)[varphi] one period on, in place (Q15)."""
-    np.multiply(psi, a_q15, out=psi)
-    np.multiply(varphi, Q15 - a_q15, out=tmp)
+def filter_weights(a_q15: int) -> tuple:
+    """The weights (a, 1 - a) of (34) in Q15 as numpy operands (init time: allocates)."""
+    return operand(a_q15), operand(Q15 - a_q15)
+
+
+def filter_update(psi: np.ndarray, varphi: np.ndarray, weights: tuple, tmp: np.ndarray) -> None:
+    """Eq. (34): psi = b1 L^-1(s)[varphi] one period on, in place (Q15):
+    psi = (a psi + (1 - a) varphi + 2^14) >> 15, weights = filter_weights(a_q15)."""
+    a, b = weights
+    np.multiply(psi, a, out=psi)
+    np.multiply(varphi, b, out=tmp)
     np.add(psi, tmp, out=psi)
-    np.add(psi, 1 << (Q15_SHIFT - 1), out=psi)
-    np.right_shift(psi, Q15_SHIFT, out=psi)
+    np.add(psi, ROUND_Q15, out=psi)
+    np.right_shift(psi, SHIFT_Q15, out=psi)
 
 
 # -- both channels in one set of numpy calls: (29) by table lookup ------------------------
@@ -227,5 +235,5 @@ def basis_rows(b: BasisBatch) -> np.ndarray:
     (n, h) in Q15, equal row by row to basis() (returned: b.varphi)."""
     b.table.take(b.idx, axis=0, out=b.nn, mode="clip")  # n_a, Q15 (29), both inputs
     np.matmul(b.n1_cols, b.n2_rows, out=b.varphi_grids)  # (28): n1_a n2_b, Q30
-    np.right_shift(b.varphi, Q15_SHIFT, out=b.varphi)  # Q15
+    np.right_shift(b.varphi, SHIFT_Q15, out=b.varphi)  # Q15
     return b.varphi

@@ -8,5 +8,5 @@ Q formats once; output.py is the raw record (EcuOutput) a step returns.
 STEP_MODULES = (
     "satmath", "slip", "observer", "fuzzy_basis", "adaptation", "robust",
     "control_law", "pressure_estimate", "valve_map", "mode", "controller", "qformat",
-    "output", "peak_slip", "refspeed",
+    "output", "peak_slip", "refspeed", "operands",
 )

@@ -41,7 +41,8 @@ formed in Q30 as a Python int; theta * f >> 30 is bounded by |rate| 2^30 < 2^62.
 The scaling onto the ball uses s = (m0 << 30) // isqrt(||theta||^2) <= 2^30,
 rounded; when that leaves ||theta|| a hair above m0, a second scaling with
 (m0 << 30) // (isqrt + 1), truncated toward zero, so ||theta||^2 <= m0^2 holds
-exactly afterwards (|theta_i| < 2^27 times s <= 2^30 stays below 2^57).
+exactly afterwards (|theta_i| < 2^27 times s <= 2^30 stays below 2^57; before the
+first scaling |theta_i| <= m0 + |rate| < 2^33, so theta_i s < 2^63).
 """
 from __future__ import annotations
 
@@ -169,7 +170,7 @@ def adapt_rows(theta: np.ndarray, e_gain: np.ndarray, shift: int, m0: int, rate:
     # the ball gets s = 2^30, for which both scalings below are exactly the identity
     # ((theta 2^30 + 2^29) >> 30 = theta; sign(theta) (|theta 2^30| >> 30) = theta)
     if _ball_scales(norm2, scale3, m0, m0_2, 0):  # rounded: s = m0 / ||theta|| in Q30
-        np.matmul(scale3, theta3, out=tmp3)  # |theta_i s| < 2^63 (module docstring)
+        np.matmul(scale3, theta3, out=tmp3)  # |theta_i| < m0 + |rate| < 2^33, s <= 2^30
         np.add(tmp3, ROUND_Q30, out=tmp3)
         np.right_shift(tmp3, SHIFT_Q30, out=theta3)
         np.matmul(theta3, theta_t3, out=norm2)

@@ -255,3 +255,41 @@ def test_firmware_refuses_an_odd_gain_beyond_its_scaling():
     with pytest.raises(ValueError, match="too large") as err:
         derive(replace(ZERO, odd_ratio=1e5))
     assert "\n" not in str(err.value)
+
+
+@pytest.mark.parametrize("odd, theta0, sets", [(0.0, 1.0, 5), (0.0, 1.0, 21), (3000.0, 0.0, 5),
+                                               (3000.0, 0.0, 21), (30000.0, 1.0, 5)])
+def test_one_period_of_the_law_keeps_theta_norm_in_int64(odd, theta0, sets):
+    """The worst period (36) can make: e_tilde at its limit, psi all on one corner rule
+    (the odd term at its largest), theta on the ball along that rule or along the table.
+    ||theta + rate||^2, in Python ints, stays below 2^62 for these calibrations (the
+    default, and the odd term's documented 3000 and 3e4 at gamma 1e11; the bound and
+    where it does not hold: ecu/firmware/adaptation.py), and adapt() ends on the ball
+    with the norm it reports."""
+    from math import isqrt
+
+    from ecu.firmware.adaptation import adapt
+    from ecu.firmware.calibration_q import derive
+
+    fc = derive(replace(DEFAULT_CALIBRATION, odd_ratio=odd, theta0_scale=theta0,
+                        sets_per_input=sets))
+    h = fc.rules
+    rate, tmp = np.zeros(h, dtype=np.int64), np.zeros(h, dtype=np.int64)
+    worst = 0
+    for e in (fc.e1_limit, -fc.e1_limit):
+        for corner in (0, h // 2, h - 1):
+            for sign in (1, -1):
+                starts = [np.zeros(h, dtype=np.int64), sign * fc.m0 * fc.table_q15 // (1 << 15)]
+                starts[0][corner] = sign * fc.m0
+                for theta in starts:
+                    psi = np.zeros(h, dtype=np.int64)
+                    psi[corner] = 1 << 15
+                    th = theta.astype(np.int64)
+                    norm = adapt(th, e, psi, fc.adapt_gain, fc.adapt_shift, fc.m0, rate, tmp,
+                                 psi[::-1], fc.odd_gain, fc.table_q15, fc.table_gain)
+                    moved = [int(a) + int(b) for a, b in zip(theta, rate)]  # before the scaling
+                    worst = max(worst, sum(x * x for x in moved))
+                    exact = sum(int(x) ** 2 for x in th)
+                    assert norm == isqrt(exact) and exact <= fc.m0 ** 2
+    assert worst < 2**62, worst.bit_length()
+

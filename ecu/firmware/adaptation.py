@@ -41,8 +41,25 @@ formed in Q30 as a Python int; theta * f >> 30 is bounded by |rate| 2^30 < 2^62.
 The scaling onto the ball uses s = (m0 << 30) // isqrt(||theta||^2) <= 2^30,
 rounded; when that leaves ||theta|| a hair above m0, a second scaling with
 (m0 << 30) // (isqrt + 1), truncated toward zero, so ||theta||^2 <= m0^2 holds
-exactly afterwards (|theta_i| < 2^27 times s <= 2^30 stays below 2^57; before the
-first scaling |theta_i| <= m0 + |rate| < 2^33, so theta_i s < 2^63).
+exactly afterwards (|theta_i| s <= ||theta|| (m0 << 30) // isqrt(||theta||^2) is
+below m0 2^30 (1 + 1/isqrt) < 2^58, for any theta whose ||theta||^2 int64 holds).
+
+||theta + rate||^2 after the update: the per-entry bounds above do not bound it
+(h entries of 2^32 would not fit), but the norms do. varphi is a product of two
+normalised memberships, so sum(varphi) <= 2^15, and psi, its filter, keeps
+sum(psi) <= 2^15 + h / (2 (1 - a)) (the filter's rounding, at most 1/2 per entry and
+period; 2.8 h at the default b1): ||psi|| <= 1 + 3 h / 2^15 in Q15 units there,
+||psi - psi_rev|| <= sqrt(2) times that, |t^T psi| <= ||psi||. One period
+therefore moves theta by at most 2 ||psi|| (gain + 1.5 odd_gain + table_gain) /
+2^(shift - 30) + 2 sqrt(h) in Q8 (|e_tilde| <= 2^16: 2 in Q15 units; the projection
+only shortens it; the table term is at most its clamp, 2^30). Added to
+max(m0, ||theta(0)||), that must stay below about 2^31.5 for int64 to hold
+||theta||^2. The default calibration and the odd term's documented 3000 and 3e4
+at gamma 1e11 stay below 2^62 in the worst period (tests/test_adaptation_targets.py);
+gamma 1e12 with odd_ratio 3000 and table_ratio 1e4 (a calibration of the block
+tests, measured before issue 9 item 4) reaches 2^62-2^63 there: it fits, without
+margin. calibration_q.derive does not check this bound yet; larger gains than
+those can wrap ||theta||^2 in such a period.
 """
 from __future__ import annotations
 
@@ -125,7 +142,7 @@ def adapt_rows(theta: np.ndarray, e_gain: np.ndarray, shift: int, m0: int, rate:
     an (n, 1, 1) buffer for the scaling onto the ball, and 2^(shift-1) and shift as
     operands (ecu/firmware/operands.py); table: (table_q15 as an
     (h, 1) column and a (1, 1, h) row view, an (n, 1, 1) buffer for the clamped a per
-    channel, an (n, 1, h) view of a scratch (n, h) array) and e_table: e_tilde_q15 *
+    channel) and e_table: e_tilde_q15 *
     table_gain per channel (Python ints), the table-gain term as in adapt() (None: no table
     term), its a t_i formed for every channel by one batched matmul."""
     (theta3, theta_t3, psi3, rate3, rate_t3, dots, rate_rows, theta_rows, tmp_rows, psi_rows,
@@ -141,7 +158,7 @@ def adapt_rows(theta: np.ndarray, e_gain: np.ndarray, shift: int, m0: int, rate:
     np.add(rate, round_op, out=rate)  # + 2^(shift-1): round to nearest, not down: no drift
     np.right_shift(rate, shift_op, out=rate)  # >> shift: Q8 bar/s
     if table is not None and e_table is not None:  # the table-gain term, along t (Q15)
-        table_col, table_row3, a3, _ = table
+        table_col, table_row3, a3 = table
         np.matmul(psi3, table_col, out=dots)  # t^T psi per channel, Q30
         for ch in range(n):
             a = (e_table[ch] * dots.item(ch)) >> shift  # as adapt(): a Python int
@@ -162,7 +179,7 @@ def adapt_rows(theta: np.ndarray, e_gain: np.ndarray, shift: int, m0: int, rate:
             if outward > 0:
                 f_q30 = (outward << 30) // norm2.item(ch)
                 np.multiply(th, f_q30, out=tp)
-                np.right_shift(tp, 30, out=tp)
+                np.right_shift(tp, SHIFT_Q30, out=tp)
                 np.subtract(rt, tp, out=rt)
     np.add(theta, rate, out=theta)
     np.matmul(theta3, theta_t3, out=norm2)
@@ -170,7 +187,7 @@ def adapt_rows(theta: np.ndarray, e_gain: np.ndarray, shift: int, m0: int, rate:
     # the ball gets s = 2^30, for which both scalings below are exactly the identity
     # ((theta 2^30 + 2^29) >> 30 = theta; sign(theta) (|theta 2^30| >> 30) = theta)
     if _ball_scales(norm2, scale3, m0, m0_2, 0):  # rounded: s = m0 / ||theta|| in Q30
-        np.matmul(scale3, theta3, out=tmp3)  # |theta_i| < m0 + |rate| < 2^33, s <= 2^30
+        np.matmul(scale3, theta3, out=tmp3)  # |theta_i s| < 2^58 (module docstring)
         np.add(tmp3, ROUND_Q30, out=tmp3)
         np.right_shift(tmp3, SHIFT_Q30, out=theta3)
         np.matmul(theta3, theta_t3, out=norm2)

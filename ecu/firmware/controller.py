@@ -89,9 +89,11 @@ class FixedOdafnc:
         self.e_odd = [0] * n  # e_tilde * odd_gain per channel
         self.e_table = [0] * n  # e_tilde * table_gain per channel (the table-gain term)
         self.table = (fc.table_q15.reshape(-1, 1), fc.table_q15.reshape(1, 1, -1),
-                      np.zeros((n, 1, 1), dtype=np.int64), self.tmp2.reshape(n, 1, h))
+                      np.zeros((n, 1, 1), dtype=np.int64))
         self.acc = np.zeros((n, 1, 1), dtype=np.int64)  # theta^T varphi per channel (41)
-        self.norm2 = np.zeros((n, 1, 1), dtype=np.int64)  # ||theta||^2 per channel (37)
+        # ||theta||^2 per channel (37), kept by adapt_rows from step to step: whatever
+        # writes theta outside adapt_rows must set it too (reset does)
+        self.norm2 = np.zeros((n, 1, 1), dtype=np.int64)
         self.dots = np.zeros((n, 1, 1), dtype=np.int64)  # the projection's dot products
         self.theta3 = self.theta.reshape(n, 1, h)
         self.adapt_views = (self.theta3, self.theta.reshape(n, h, 1), self.psi.reshape(n, 1, h),

@@ -14,12 +14,13 @@ import math
 from dataclasses import dataclass, fields, replace
 
 from ecu.numbers import decimal, names_infinity, whole
-from ecu.firmware.calibration_q import THETA_Q, derive
+from ecu.firmware.calibration_q import THETA_Q, derive, one_period_move_q8
 from ecu.calibration import OdafncCalibration
 
 #: The firmware's overflow analysis (ecu/firmware/adaptation.py) needs these of derive().
 ADAPT_GAIN_LIMIT = 1 << 31  # the integer gain (Q8 per Q30 x 2^(shift - 30)): T gamma / b1 < 2^23 bar/s
 M0_LIMIT = 1 << 27  # m0, Q8 bar/s: |theta_i| <= m0 keeps theta^T theta and theta^T varphi in int64
+NORM2_LIMIT = float(1 << 63)  # ||theta||^2 (Q16) after one period of (36): int64
 
 
 @dataclass(frozen=True)
@@ -151,6 +152,15 @@ def _check(cal: OdafncCalibration) -> None:
     if theta_max >= M0_LIMIT:  # theta(0) itself must fit where the projection keeps theta
         raise ValueError(f"theta(0) too large for the firmware: its largest entry is "
                          f"{theta_max / THETA_Q * 1e5:.3g} Pa/s, at most {M0_LIMIT / THETA_Q * 1e5:.3g}")
+    # one period of (36) from theta's radius must keep ||theta||^2 in int64
+    radius = max(fc.m0, math.sqrt(sum(int(t) ** 2 for t in fc.theta0)))
+    move = one_period_move_q8(fc)
+    if (radius + move) ** 2 >= NORM2_LIMIT:
+        raise ValueError(f"the adaptation gains (gamma, odd_ratio, table_ratio) are too large for "
+                         f"the firmware: one period of (36) can move theta by "
+                         f"{move / THETA_Q * 1e5:.3g} Pa/s, and from theta's radius "
+                         f"({radius / THETA_Q * 1e5:.3g} Pa/s) ||theta||^2 would leave int64 "
+                         "(ecu/firmware/adaptation.py)")
 
 
 def apply_settings(cal: OdafncCalibration, specs) -> OdafncCalibration:

@@ -257,39 +257,61 @@ def test_firmware_refuses_an_odd_gain_beyond_its_scaling():
     assert "\n" not in str(err.value)
 
 
-@pytest.mark.parametrize("odd, theta0, sets", [(0.0, 1.0, 5), (0.0, 1.0, 21), (3000.0, 0.0, 5),
-                                               (3000.0, 0.0, 21), (30000.0, 1.0, 5)])
-def test_one_period_of_the_law_keeps_theta_norm_in_int64(odd, theta0, sets):
-    """The worst period (36) can make: e_tilde at its limit, psi all on one corner rule
-    (the odd term at its largest), theta on the ball along that rule or along the table.
-    ||theta + rate||^2, in Python ints, stays below 2^62 for these calibrations (the
-    default, and the odd term's documented 3000 and 3e4 at gamma 1e11; the bound and
-    where it does not hold: ecu/firmware/adaptation.py), and adapt() ends on the ball
-    with the norm it reports."""
+
+def _worst_period(fc) -> int:
+    """||theta + rate||^2 (Python ints) of the worst period (36) can make from the ball:
+    e_tilde at its limit, psi all on one rule (the odd term at its largest: a corner), theta
+    at m0 along that rule or along the table; adapt() must end on the ball each time with
+    the norm it reports."""
     from math import isqrt
 
     from ecu.firmware.adaptation import adapt
-    from ecu.firmware.calibration_q import derive
 
-    fc = derive(replace(DEFAULT_CALIBRATION, odd_ratio=odd, theta0_scale=theta0,
-                        sets_per_input=sets))
     h = fc.rules
     rate, tmp = np.zeros(h, dtype=np.int64), np.zeros(h, dtype=np.int64)
     worst = 0
     for e in (fc.e1_limit, -fc.e1_limit):
-        for corner in (0, h // 2, h - 1):
+        for rule in sorted({0, h // 2, h - 1, int(np.argmax(fc.table_q15))}):
             for sign in (1, -1):
                 starts = [np.zeros(h, dtype=np.int64), sign * fc.m0 * fc.table_q15 // (1 << 15)]
-                starts[0][corner] = sign * fc.m0
+                starts[0][rule] = sign * fc.m0
                 for theta in starts:
                     psi = np.zeros(h, dtype=np.int64)
-                    psi[corner] = 1 << 15
+                    psi[rule] = 1 << 15
                     th = theta.astype(np.int64)
                     norm = adapt(th, e, psi, fc.adapt_gain, fc.adapt_shift, fc.m0, rate, tmp,
                                  psi[::-1], fc.odd_gain, fc.table_q15, fc.table_gain)
                     moved = [int(a) + int(b) for a, b in zip(theta, rate)]  # before the scaling
                     worst = max(worst, sum(x * x for x in moved))
-                    exact = sum(int(x) ** 2 for x in th)
-                    assert norm == isqrt(exact) and exact <= fc.m0 ** 2
-    assert worst < 2**62, worst.bit_length()
+                    if worst < 2**63:  # int64 held it: the result is exact
+                        exact = sum(int(x) ** 2 for x in th)
+                        assert norm == isqrt(exact) and exact <= fc.m0 ** 2
+    return worst
 
+
+@pytest.mark.parametrize("specs", [[], ["sets_per_input=15"], ["theta0_scale=0", "odd_ratio=3000"],
+                                   ["odd_ratio=30000"], ["odd_ratio=50000"],
+                                   ["theta0_scale=0", "odd_ratio=3000", "gamma=1e12"]],
+                         ids=["default", "h225", "odd3000", "odd3e4", "odd5e4", "blocks-odd"])
+def test_one_period_of_the_law_keeps_theta_norm_in_int64(specs):
+    """For calibrations the settings accept, the worst period stays inside int64 and
+    inside the bound the check uses (one_period_move_q8 from theta's radius)."""
+    import math
+
+    from ecu.firmware.calibration_q import derive, one_period_move_q8
+
+    fc = derive(apply_settings(DEFAULT_CALIBRATION, specs))
+    worst = _worst_period(fc)
+    radius = max(fc.m0, math.sqrt(sum(int(t) ** 2 for t in fc.theta0)))
+    assert worst <= (radius + one_period_move_q8(fc)) ** 2 < 2.0**63
+
+
+def test_gains_whose_worst_period_leaves_int64_are_refused():
+    """odd_ratio 65000 passes the shift rule (gain, odd_gain < 2^30) but its worst period
+    carries ||theta||^2 past 2^63: the settings refuse it in one line."""
+    from ecu.firmware.calibration_q import derive
+
+    assert _worst_period(derive(replace(DEFAULT_CALIBRATION, odd_ratio=65000.0))) >= 2**63
+    with pytest.raises(ValueError, match=r"one period of \(36\)") as err:
+        apply_settings(DEFAULT_CALIBRATION, ["odd_ratio=65000"])
+    assert "\n" not in str(err.value)

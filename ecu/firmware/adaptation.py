@@ -46,20 +46,19 @@ below m0 2^30 (1 + 1/isqrt) < 2^58, for any theta whose ||theta||^2 int64 holds)
 
 ||theta + rate||^2 after the update: the per-entry bounds above do not bound it
 (h entries of 2^32 would not fit), but the norms do. varphi is a product of two
-normalised memberships, so sum(varphi) <= 2^15, and psi, its filter, keeps
-sum(psi) <= 2^15 + h / (2 (1 - a)) (the filter's rounding, at most 1/2 per entry and
-period; 2.8 h at the default b1): ||psi|| <= 1 + 3 h / 2^15 in Q15 units there,
-||psi - psi_rev|| <= sqrt(2) times that, |t^T psi| <= ||psi||. One period
-therefore moves theta by at most 2 ||psi|| (gain + 1.5 odd_gain + table_gain) /
-2^(shift - 30) + 2 sqrt(h) in Q8 (|e_tilde| <= 2^16: 2 in Q15 units; the projection
-only shortens it; the table term is at most its clamp, 2^30). Added to
-max(m0, ||theta(0)||), that must stay below about 2^31.5 for int64 to hold
-||theta||^2. The default calibration and the odd term's documented 3000 and 3e4
-at gamma 1e11 stay below 2^62 in the worst period (tests/test_adaptation_targets.py);
-gamma 1e12 with odd_ratio 3000 and table_ratio 1e4 (a calibration of the block
-tests, measured before issue 9 item 4) reaches 2^62-2^63 there: it fits, without
-margin. calibration_q.derive does not check this bound yet; larger gains than
-those can wrap ||theta||^2 in such a period.
+normalised memberships, so sum(varphi) <= 2^15, and psi, its filter, stays >= 0
+with sum(psi) <= 2^15 + h / (2 (1 - a)) (the filter's rounding, at most 1/2 per entry
+and period; 2.8 h at the default b1): ||psi|| <= 1 + h / (2 (1 - a)) / 2^15 in Q15
+units, ||psi - psi_rev|| <= sqrt(2) ||psi|| (psi . psi_rev >= 0), |t^T psi| <= ||psi||.
+One period therefore moves theta by at most 2 ||psi|| (gain + sqrt(2) odd_gain) /
+2^(shift - 30) plus the table term (at most 2 ||psi|| table_gain / 2^(shift - 30), and
+at most its clamp, 2^30) plus 2 sqrt(h) of rounding, in Q8 (|e_tilde| <= 2^16: 2 in Q15
+units; the projection only shortens the step): calibration_q.one_period_move_q8.
+ecu/settings.py refuses a calibration for which that, added to max(m0, ||theta(0)||),
+squares to 2^63 or more. The shift rule alone let such gains through: odd_ratio 65000
+passes it, and its worst period carries ||theta||^2 past 2^63
+(tests/test_adaptation_targets.py, which also checks the bound against the worst period
+of the accepted calibrations).
 """
 from __future__ import annotations
 

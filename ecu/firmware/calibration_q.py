@@ -25,6 +25,7 @@ import numpy as np
 from dbc import scaling
 from ecu.calibration import DEFAULT_CALIBRATION, OdafncCalibration
 from ecu.floatref.fuzzy_basis import centres
+from ecu.firmware.adaptation import TABLE_CLAMP  # the table term's clamp (one_period_move_q8)
 from ecu.firmware.fuzzy_basis import EXP_LUT_ENTRIES  # the step's table size
 from ecu.firmware.qformat import (BRAKE_DEMAND_SHIFT, DUTY_FULL, Q8, Q10, Q12_SHIFT, Q15, Q16,
                                   Q24_SHIFT, SCHED_SHIFT)
@@ -230,6 +231,21 @@ class PeakCalibration:
     prior_s_q15: tuple
     box: int  # cycles of the force's running mean (a power of 2)
     box_shift: int  # log2(box)
+
+
+def one_period_move_q8(fc: FixedCalibration) -> float:
+    """An upper bound of ||theta_new - theta|| (Q8 bar/s) over one period of (36)-(37),
+    from the norms (ecu/firmware/adaptation.py): |e_tilde| <= 2 (Q15 units), ||psi|| <=
+    1 + h / (2 (1 - a)) / 2^15 (a normalised, filtered basis, >= 0), ||psi - psi_rev|| <=
+    sqrt(2) ||psi||, the table term at most its clamp, rounding and the projection's
+    floor 2 sqrt(h) (init time: floats)."""
+    h = fc.rules
+    a = fc.filt_a_q15 / Q15
+    psi_norm = 1.0 + h / (2.0 * (1.0 - a)) / Q15
+    unit = 2.0 ** (fc.adapt_shift - 30)  # the integer gains' scale: Q8 per unit e_tilde psi
+    gain, odd, table = fc.adapt_gain / unit, fc.odd_gain / unit, fc.table_gain / unit
+    table_move = min(2.0 * psi_norm * table, TABLE_CLAMP / Q15)  # |a| <= clamp, ||t|| = 1
+    return 2.0 * psi_norm * (gain + math.sqrt(2.0) * odd) + table_move + 2.0 * math.sqrt(h)
 
 
 def derive_peak(cal: OdafncCalibration = DEFAULT_CALIBRATION) -> PeakCalibration:

@@ -265,37 +265,32 @@ class PlantNode:
                            prescribed_slip=prescribed)
 
     def advance(self, inputs: PlantInputs | None = None) -> bool:
-        """Record period k and step the plant; False once the vehicle has stopped."""
+        """Record period k and step the plant (or, while cruising, move the car on at v0);
+        False once the vehicle has stopped."""
         inputs = inputs or self.valve_inputs()
         o = self.out
-        if self.cruising:
-            return self._cruise(inputs)
-        if self.ideal or self.actuator:
-            mode = int(o.v >= self.lock_below)
+        cruising = self.cruising
+        if self.ideal or self.actuator:  # a bound: regulating from the brake on
+            mode = 0 if cruising else int(o.v >= self.lock_below)
         else:  # the ECU's mode as its ECU_DIAG said; none (0) once that has timed out
             mode = self.mode if self.rx.valid("ECU_DIAG", o.t) else 0
         self.rows.append((o.t, o.v, o.x, *o.omega, *o.slip, self.y_m, self.y_m, *self.u,
                           *o.pressure, *inputs.duty_build, mode, o.surface_index,
                           *inputs.duty_dump, *self.theta_norm, *self.observer_error,
                           *self._estimates()))
-        self.state, self.out = self.plant.step(self.state, inputs)
+        if cruising:
+            self._cruise()
+        else:
+            self.state, self.out = self.plant.step(self.state, inputs)
         self.sensors.advance(o.t, o.omega, self.out.omega, o.v, self.out.v)
         self.k += 1
-        if self.out.v < STOP_SPEED:
+        if not cruising and self.out.v < STOP_SPEED:
             self.stopped = True
         return not self.stopped
 
-    def _cruise(self, inputs: PlantInputs) -> bool:
-        """One period of the drive before the stop: recorded, then the car moved on at v0
-        (wheels rolling, brake released: the valve command changes nothing), the sensors
-        advanced; at t = 0 the driver brakes."""
-        o = self.out
-        mode = 0 if (self.ideal or self.actuator or not self.rx.valid("ECU_DIAG", o.t)) \
-            else self.mode
-        self.rows.append((o.t, o.v, o.x, *o.omega, *o.slip, self.y_m, self.y_m, *self.u,
-                          *o.pressure, *inputs.duty_build, mode, o.surface_index,
-                          *inputs.duty_dump, *self.theta_norm, *self.observer_error,
-                          *self._estimates()))
+    def _cruise(self) -> None:
+        """One period of the drive before the stop: the car moves on at v0 (wheels rolling,
+        brake released: the valve command changes nothing); at t = 0 the driver brakes."""
         s = self.state
         t, x = s.t + self.period, s.x + s.v * self.period
         if not self._before_brake(t):  # the brake application: the stop's t = 0, x = 0
@@ -303,9 +298,6 @@ class PlantNode:
             self.brake_demand = self.demand
         self.state = replace(s, t=t, x=x)
         self.out = self._outputs(self.state)
-        self.sensors.advance(o.t, o.omega, self.out.omega, o.v, self.out.v)
-        self.k += 1
-        return True
 
     def final_row(self) -> tuple:
         """The sample after the last period (the stop)."""

@@ -36,7 +36,7 @@ from __future__ import annotations
 import numpy as np
 
 from ecu.firmware import mode as modes
-from ecu.firmware.adaptation import adapt, adapt_rows
+from ecu.firmware.adaptation import adapt_rows
 from ecu.firmware.control_law import control_acc_q8, dot_rows, schedule_q8
 from ecu.firmware.fuzzy_basis import (BasisBatch, BasisWork, basis, basis_rows, filter_update,
                                       filter_weights, set_inputs)

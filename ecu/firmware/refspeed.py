@@ -225,13 +225,14 @@ class RefSpeed:
                 if not self.failed[i] and self.vw_q16[i] > v_w:
                     v_w = self.vw_q16[i]
         usable = accel_valid and not self.accel_stuck
+        # a_m = a_raw / (1 + k_pitch g): Q0 x Q15 >> 15 -> raw 0.001 m/s^2 (before the offset)
+        a_m = (accel_raw * rc.pitch_comp_q15) >> Q15_SHIFT
         if released and usable and wheel_valid and not self.wheels_failed():
-            self._roll((accel_raw * rc.pitch_comp_q15) >> Q15_SHIFT, v)
+            self._roll(a_m, v)
         else:
             self.roll_count = 0
         if usable:
-            # a_c = a_raw / (1 + k_pitch g): Q0 x Q15 >> 15 -> raw 0.001 m/s^2
-            a_c = ((accel_raw * rc.pitch_comp_q15) >> Q15_SHIFT) - (self.bias_q8 >> Q8_FRAC)
+            a_c = a_m - (self.bias_q8 >> Q8_FRAC)  # the offset (the grade's part included) off
             if a_c < -rc.max_decel_raw:
                 a_c = -rc.max_decel_raw
             elif a_c > 0:  # braking: the accelerometer never raises the reference (its bias would)

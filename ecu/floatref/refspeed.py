@@ -131,12 +131,13 @@ class FloatRefSpeed:
         wheels = [vw[i] for i in range(self.channels) if wheel_valid and not self.failed[i]]
         v_w = max(wheels) if wheels else -1.0
         usable = accel_valid and not self.accel_stuck
+        a_m = accel / (1.0 + rc.pitch_gradient * GRAVITY)  # pitch-compensated, before the offset
         if released and usable and wheel_valid and not self.wheels_failed():
-            self._roll(accel / (1.0 + rc.pitch_gradient * GRAVITY), wheels, v)
+            self._roll(a_m, wheels, v)
         else:
             self.roll_count = 0
         if usable:
-            a_c = accel / (1.0 + rc.pitch_gradient * GRAVITY) - self.bias  # pitch, offset
+            a_c = a_m - self.bias  # the offset off
             a_c = min(max(a_c, -rc.max_decel), 0.0)  # never raises the reference
             self.accel_hat += (a_c - self.accel_hat) / 2**rc.accel_filter_shift
         else:  # the fallback: the last deceleration estimate, held

@@ -4,7 +4,7 @@
 given comes from python-can's configuration (CAN_INTERFACE / CAN_CHANNEL /
 CAN_BITRATE, ~/.canrc, ...), exactly as can.Bus resolves it. The embedded
 default is a python-can-remote hub hosting a `virtual` bus on 127.0.0.1
-(tools/hub.py); a node reaches it with interface "remote" and channel
+(tools/harness/hub.py); a node reaches it with interface "remote" and channel
 "ws://127.0.0.1:PORT/".
 """
 from __future__ import annotations

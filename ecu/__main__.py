@@ -1,9 +1,9 @@
 """`python -m ecu`: the ECU node on a python-can bus (one OS process).
 
 Lockstep: the frames off the bus go to the node's period function through
-tools/link.py (`EcuPort`, `BusLink`), the same as in `abs-sim simulate`: a
+tools/harness/link.py (`EcuPort`, `BusLink`), the same as in `abs-sim simulate`: a
 cycle runs when WHEEL_SPEEDS arrives; with --fault (bus faults,
-tools/faults.py) the frames of each plant period are collected up to the
+tools/harness/faults.py) the frames of each plant period are collected up to the
 plant's WHEEL_SPEEDS, the third node's frames (the first ones of the period;
 their number follows from the same seed) are kept apart, the injector acts
 on the plant's frames, and the cycle runs on the ECU's period clock. Realtime: a cycle runs on the ECU's own
@@ -28,9 +28,9 @@ from dbc.secoc import KeyFileError
 from ecu.calibration import DEFAULT_CALIBRATION
 from ecu.node import ECU_KINDS, TRIGGER, EcuNode
 from ecu.settings import apply_settings
-from tools.faults import FaultError, node_faults
-from tools.link import BusLink, EcuPort
-from tools.proc import (OneLineParser, add_bus_arguments, add_key_arguments, exit_now, node_key,
+from tools.harness.faults import FaultError, node_faults
+from tools.harness.link import BusLink, EcuPort
+from tools.harness.proc import (OneLineParser, add_bus_arguments, add_key_arguments, exit_now, node_key,
                         non_negative_number, positive_number, stop_flag, write_report)
 
 
@@ -46,7 +46,7 @@ def parse(argv):
     p.add_argument("--stats", help="write counts and timing (JSON) here on exit")
     p.add_argument("--ready", help="touch this file once the bus is open")
     p.add_argument("--fault", action="append", default=[], metavar="KIND[:ARGS]",
-                   help="bus fault on the frames this node receives (lockstep only; tools/faults.py)")
+                   help="bus fault on the frames this node receives (lockstep only; tools/harness/faults.py)")
     p.add_argument("--seed", type=int, default=0, help="seed of the fault injector")
     p.add_argument("--fault-origin", type=non_negative_number, default=0.0, metavar="S",
                    help="s of the run before the brake application (the scenario's cruise_s, "
@@ -80,7 +80,7 @@ def run(args, bus, node: EcuNode, stop, sent: dict) -> dict:
 
     link = BusLink(args.fault, args.seed, node.codec.db, args.period, args.bitrate,
                    origin=round(args.fault_origin / args.period) * args.period)
-    if args.mode == "lockstep":  # the period function with the faults (tools/link.py)
+    if args.mode == "lockstep":  # the period function with the faults (tools/harness/link.py)
         port = EcuPort(node, link)
         while not stop["now"]:
             frame = recv(0.05)
@@ -164,4 +164,4 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    exit_now(main())  # tools/proc.py: no interpreter teardown after the report
+    exit_now(main())  # tools/harness/proc.py: no interpreter teardown after the report

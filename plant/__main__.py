@@ -2,8 +2,8 @@
 
 Lockstep: send the period's frames, collect the ECU's cycle (its ECU_DIAG
 closes it), and hand them to the node's period function through
-tools/link.py (`BusLink.to_plant`, as `abs-sim simulate` does), which
-advances the plant one period. With --fault (bus faults, tools/faults.py)
+tools/harness/link.py (`BusLink.to_plant`, as `abs-sim simulate` does), which
+advances the plant one period. With --fault (bus faults, tools/harness/faults.py)
 the plant process also transmits the third node's frames (flood, spoof,
 fuzz) ahead of its own in each period, and hears them itself; the ECU's
 frames pass the fault injector before the plant's receive validation.
@@ -32,9 +32,9 @@ from dbc.secoc import KeyFileError
 from dbc.rx import TIMEOUT_PERIODS
 from plant.node import PlantNode
 from plant.scenario import ScenarioError, load_scenario
-from tools.faults import FaultError, node_faults, sensor_faults
-from tools.link import BusLink
-from tools.proc import (OneLineParser, add_bus_arguments, add_key_arguments, exit_now, node_key,
+from tools.harness.faults import FaultError, node_faults, sensor_faults
+from tools.harness.link import BusLink
+from tools.harness.proc import (OneLineParser, add_bus_arguments, add_key_arguments, exit_now, node_key,
                         positive_number, stop_flag, write_report)
 
 END_OF_CYCLE = "ECU_DIAG"
@@ -78,7 +78,7 @@ def parse(argv):
                    help="print simulated time, speed and ECU mode to stderr as it runs")
     p.add_argument("--fault", action="append", default=[], metavar="KIND[:ARGS]",
                    help="bus fault on the frames this node receives, or a third node it "
-                        "transmits for (lockstep only; tools/faults.py)")
+                        "transmits for (lockstep only; tools/harness/faults.py)")
     p.add_argument("--seed", type=int, default=0, help="seed of the fault injector")
     add_key_arguments(p)
     return p.parse_args(argv)
@@ -191,7 +191,7 @@ def run(args, bus, key: bytes | None = None) -> dict:
         if timed_out is not None:  # no reply: the run ends here, nothing stale is applied
             break
         o = node.out  # period k, before the step
-        own = link.to_plant(node, k, own, heard)  # the period function, faults applied (tools/link.py)
+        own = link.to_plant(node, k, own, heard)  # the period function, faults applied (tools/harness/link.py)
         if args.progress and k % 100 == 0:  # with the mode of this period's ECU_DIAG
             print(f"\rt = {o.t:6.2f} s   v = {o.v:6.2f} m/s   mode = {MODES.get(node.mode, node.mode)}  ",
                   end="", file=sys.stderr, flush=True)
@@ -251,4 +251,4 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    exit_now(main())  # tools/proc.py: no interpreter teardown after the report
+    exit_now(main())  # tools/harness/proc.py: no interpreter teardown after the report

@@ -28,7 +28,7 @@ white noise `accel_noise` rms per sample.
 
 All parameters: `SensorParams` (docs/ASSUMPTIONS.md, "Sensors"); scenario
 keys in the `[sensors]` table (plant/scenario.py). Noise is seeded (`seed`),
-one stream per sensor. Faults of the sensors (tools/faults.py kinds
+one stream per sensor. Faults of the sensors (tools/harness/faults.py kinds
 wheel-dead, wheel-noise, wheel-dropout, accel-stuck) are `SensorFault`s
 applied here.
 """

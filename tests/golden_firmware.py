@@ -37,7 +37,7 @@ from ecu.firmware.calibration_q import derive
 from ecu.firmware.controller import FixedOdafnc
 from ecu.calibration import DEFAULT_CALIBRATION
 from plant.scenario import load_scenario
-from tools.closedloop import RunConfig, run
+from tools.harness.closedloop import RunConfig, run
 
 PATH = Path(__file__).resolve().parent / "data" / "golden_firmware.json"
 PAPER_MAP_PATH = PATH.with_name("golden_firmware_paper_map.json")

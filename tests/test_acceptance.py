@@ -23,8 +23,8 @@ def paper_runs():
 
     from ecu.calibration import DEFAULT_CALIBRATION
     from plant.scenario import load_scenario
-    from tools.closedloop import RunConfig, run
-    from tools.kpi import trace_kpis
+    from tools.harness.closedloop import RunConfig, run
+    from tools.analysis.kpi import trace_kpis
 
     base = RunConfig(load_scenario("paper"))
     return {

@@ -31,8 +31,8 @@ import pytest
 from ecu.calibration import DEFAULT_CALIBRATION
 from ecu.settings import apply_settings
 from plant.scenario import load_scenario, parse_scenario
-from tools.closedloop import CONTROLLERS, RunConfig, run
-from tools.kpi import trace_kpis
+from tools.harness.closedloop import CONTROLLERS, RunConfig, run
+from tools.analysis.kpi import trace_kpis
 
 #: An odd_ratio_zero_knowledge to test the derivation with (the default is 0; 3e4 x gamma
 #: 1e11 is the odd gain of the earlier zero-knowledge ECU, 3000 x 1e12).

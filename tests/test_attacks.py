@@ -25,9 +25,9 @@ from dbc.codec import Codec
 from dbc import e2e
 from ecu.calibration import DEFAULT_CALIBRATION as CAL
 from plant.scenario import load_scenario
-from tools.closedloop import RunConfig, run
-from tools.faults import ADVERSARIAL, FaultError, parse_fault
-from tools.kpi import trace_kpis
+from tools.harness.closedloop import RunConfig, run
+from tools.harness.faults import ADVERSARIAL, FaultError, parse_fault
+from tools.analysis.kpi import trace_kpis
 from tests.test_system import _children_of, _cli_start, _finish, _wait_until
 
 PAPER = RunConfig(load_scenario("paper"), "odafnc", "table", "fixed")
@@ -91,7 +91,7 @@ def test_with_secoc_no_attacker_frame_is_accepted_and_the_stop_is_nominal(spec, 
 
 
 def test_the_follower_sends_the_adversarial_content_with_the_next_counter():
-    from tools.faults import ThirdNode
+    from tools.harness.faults import ThirdNode
 
     codec = Codec()
     node = ThirdNode((parse_fault("follow:VALVE_CMD:2"),), 0, Codec(), 0.005)

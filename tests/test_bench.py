@@ -1,4 +1,4 @@
-"""tools/bench.py: what `abs-sim bench` times (no speed is asserted here)."""
+"""tools/studies/bench.py: what `abs-sim bench` times (no speed is asserted here)."""
 from __future__ import annotations
 
 import json
@@ -12,8 +12,8 @@ ROOT = Path(__file__).resolve().parents[1]
 def test_realtime_run_times_no_import():
     """realtime_factor.in_process excludes imports: in a fresh process (as `abs-sim bench`
     runs it), nothing of the project is imported inside the timed `simulate` run
-    (tools/bench.py RUN_IMPORTS lists what tools.closedloop.run imports on first use)."""
-    out = subprocess.run([sys.executable, "-m", "tools.bench", "--realtime", "paper"], cwd=ROOT,
+    (tools/studies/bench.py RUN_IMPORTS lists what tools.harness.closedloop.run imports on first use)."""
+    out = subprocess.run([sys.executable, "-m", "tools.studies.bench", "--realtime", "paper"], cwd=ROOT,
                          capture_output=True, text=True, check=True, timeout=300).stdout
     r = json.loads(out.strip().splitlines()[-1])
     assert r["imported_in_run"] == []

@@ -1,4 +1,4 @@
-"""The two bounds (plant/node.py, tools/closedloop.py): `ideal` (the tyre-only limit) and
+"""The two bounds (plant/node.py, tools/harness/closedloop.py): `ideal` (the tyre-only limit) and
 `ideal-actuator` (full build from the real valves until a wheel's slip first reaches the
 reference, ideal tracking of that wheel from then on)."""
 from __future__ import annotations
@@ -9,7 +9,7 @@ import pytest
 from ecu.calibration import DEFAULT_CALIBRATION
 from plant.scenario import load_scenario
 from tools import cli
-from tools.closedloop import RunConfig, run
+from tools.harness.closedloop import RunConfig, run
 
 
 @pytest.fixture(scope="module")

@@ -16,8 +16,8 @@ import pytest
 
 from ecu.calibration import DEFAULT_CALIBRATION
 from plant.scenario import load_scenario
-from tools.closedloop import RunConfig, run
-from tools.kpi import trace_kpis
+from tools.harness.closedloop import RunConfig, run
+from tools.analysis.kpi import trace_kpis
 
 JUMPS = ("jump-dry-ice-early", "jump-dry-ice", "jump-dry-snow-fast", "jump-ice-dry",
          "jump-dry-ice-wet")

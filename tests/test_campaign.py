@@ -49,7 +49,7 @@ def test_quick_campaign(capsys):
 
 def test_the_nominal_row_is_abs_sim_simulate(capsys):
     """One ECU in the table: the campaign's rows run the firmware, like simulate and run."""
-    from tools.campaign import row
+    from tools.studies.campaign import row
     from tools.cli import main
 
     assert main(["simulate", "--scenario", "paper", "--reference", "table", "--json"]) == 0

@@ -26,7 +26,7 @@ process does in lockstep; the frames the node sends must equal the ECU's
 frames of the log, identifier and payload, in order: through the node
 itself, and through the ECU process's own loop (ecu/__main__.py `run`, on a
 bus that replays the log). The two nodes' period functions through one
-`BusLink` (tools/link.py, the in-memory bus of simulate) put every frame of
+`BusLink` (tools/harness/link.py, the in-memory bus of simulate) put every frame of
 the log on the wire, the plant's included. Last, the process's --bitrate
 reaches the flood model.
 """
@@ -44,8 +44,8 @@ from ecu.calibration import DEFAULT_CALIBRATION
 from ecu.node import EcuNode
 from plant.node import PlantNode
 from plant.scenario import load_scenario
-from tools.faults import ThirdNode, parse_fault
-from tools.link import BusLink
+from tools.harness.faults import ThirdNode, parse_fault
+from tools.harness.link import BusLink
 
 DATA = Path(__file__).parent / "data"
 PLAIN = DATA / "golden_ecu.log"

@@ -82,14 +82,14 @@ def _check(graph: dict[str, set[str]]) -> None:
 
 def test_no_import_circle_among_tools_modules():
     graph = _import_graph()
-    assert "tools.report" in graph["tools.inspection.report"]  # kpi_table, not from the CLI
+    assert "tools.analysis.report" in graph["tools.analysis.inspection.report"]  # kpi_table, not from the CLI
     _check(graph)
 
 
 def test_the_check_finds_a_circle():
     """The check above can fail: the old inspect_log -> cli edge written back is found."""
     graph = _import_graph()
-    graph["tools.report"] = graph["tools.report"] | {"tools.cli"}
+    graph["tools.analysis.report"] = graph["tools.analysis.report"] | {"tools.cli"}
     with pytest.raises(pytest.fail.Exception, match="import circle: .*tools.cli"):
         _check(graph)
 
@@ -100,7 +100,7 @@ class _Terminal(io.StringIO):
 
 
 def test_tables_are_plain_off_a_terminal_and_styled_on_one():
-    from tools.tables import render, table
+    from tools.analysis.tables import render, table
 
     t = table(("name", "value"), [("a", "1.723"), ("b", "2002.904")])
     plain = render(t, stream=io.StringIO())
@@ -122,7 +122,7 @@ def test_piped_simulate_text_has_no_escape_codes():
 
 @pytest.mark.parametrize("choice", ["sim", "wall"])
 def test_run_log_time_reaches_the_system_config(monkeypatch, choice):
-    from tools import launcher
+    from tools.harness import launcher
     from tools.cli.run import system_config
 
     args = build_parser().parse_args(["run", "--log-time", choice])

@@ -197,7 +197,7 @@ def test_the_sensor_fault_codes_are_the_dbc_value_table():
     names are the DBC's value table (the single source of truth for the frames)."""
     from ecu.firmware import refspeed as fw
     from ecu.floatref import refspeed as fl
-    from tools.campaign import SENSOR_FAULT_NAMES
+    from tools.studies.campaign import SENSOR_FAULT_NAMES
 
     sig = DB.get_message_by_name("ECU_DIAG").get_signal_by_name("SensorFault")
     table = {int(k): str(v) for k, v in sig.choices.items()}

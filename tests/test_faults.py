@@ -1,4 +1,4 @@
-"""Fault injection on the in-memory bus (tools/faults.py, tools/link.py) and what the nodes make of it."""
+"""Fault injection on the in-memory bus (tools/harness/faults.py, tools/harness/link.py) and what the nodes make of it."""
 from __future__ import annotations
 
 import subprocess
@@ -13,10 +13,10 @@ from dbc.codec import Codec, data_id
 from dbc.frames import EFF_FLAG, RTR_FLAG
 from ecu.calibration import DEFAULT_CALIBRATION as CAL
 from plant.scenario import load_scenario
-from tools.closedloop import RunConfig, run
-from tools.faults import FaultError, FaultInjector, ThirdNode, parse_fault
-from tools.kpi import trace_kpis
-from tools.link import BusLink
+from tools.harness.closedloop import RunConfig, run
+from tools.harness.faults import FaultError, FaultInjector, ThirdNode, parse_fault
+from tools.analysis.kpi import trace_kpis
+from tools.harness.link import BusLink
 
 PAPER = RunConfig(load_scenario("paper"))
 
@@ -339,8 +339,8 @@ def test_bus_fault_times_count_from_the_brake_after_a_drive():
     """BusLink's origin (a scenario's cruise_s): a positive start time moves by it, so it
     counts from the brake application as the traces' time does; a start of 0 (a fault for the
     whole run) stays at the run's first period."""
-    from tools.faults import parse_fault
-    from tools.link import BusLink
+    from tools.harness.faults import parse_fault
+    from tools.harness.link import BusLink
 
     link = BusLink((parse_fault("burst:ECU:0.3:0.1"), parse_fault("drop:0.1")), origin=0.5)
     assert [(f.kind, f.start) for f in link.faults] == [("burst", 0.8), ("drop", 0.0)]

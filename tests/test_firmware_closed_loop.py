@@ -1,4 +1,4 @@
-"""Closed-loop verification of the firmware ECU (tools/closedloop.py, ecu="fixed").
+"""Closed-loop verification of the firmware ECU (tools/harness/closedloop.py, ecu="fixed").
 
 1. Fixed against float on scenario "paper": the same plant, road and reference,
    the ECU either the firmware behind the frame scaling (FixedEcu) or the
@@ -38,8 +38,8 @@ import pytest
 
 from ecu.calibration import DEFAULT_CALIBRATION
 from plant.scenario import load_scenario
-from tools.closedloop import RunConfig, run
-from tools.kpi import trace_kpis
+from tools.harness.closedloop import RunConfig, run
+from tools.analysis.kpi import trace_kpis
 
 ACTIVE = 1
 

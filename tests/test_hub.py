@@ -2,7 +2,7 @@
 
 python-can-remote 0.3.0 joins its web/ folder with the raw request path, so a
 path with `..` reads any file the user can (docs/RELIABILITY.md). The hub of
-tools/hub.py serves from a fixed list of the page's files. When it stops it
+tools/harness/hub.py serves from a fixed list of the page's files. When it stops it
 sends its websocket clients a close frame (status 1001): a logger attached
 to it sees the hub end, not a broken connection.
 """
@@ -23,7 +23,7 @@ import pytest
 
 from can_remote.websocket import WebsocketClosed
 
-from tools.hub import GOING_AWAY, close_clients, make_server
+from tools.harness.hub import GOING_AWAY, close_clients, make_server
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -207,22 +207,22 @@ def _wait_for(predicate, timeout: float, what: str) -> None:
 
 @pytest.fixture(scope="module")
 def hub_stopped_under_loggers(tmp_path_factory):
-    """A hub (python -m tools.hub) with python-can's can.logger and our tools.logger attached,
+    """A hub (python -m tools.harness.hub) with python-can's can.logger and our tools.harness.logger attached,
     one frame sent through it, then the hub stopped by SIGTERM: {name: (status, stdout,
     stderr)} of the three processes and the two logs."""
     tmp = tmp_path_factory.mktemp("hub-end")
     procs: dict[str, subprocess.Popen] = {}
     try:
-        procs["hub"] = hub = _start(["tools.hub", "--host", "127.0.0.1", "--port", "0"])
+        procs["hub"] = hub = _start(["tools.harness.hub", "--host", "127.0.0.1", "--port", "0"])
         line = hub.stdout.readline()
         assert line.startswith("PORT "), line
         url = f"ws://127.0.0.1:{int(line.split()[1])}/"
         procs["can.logger"] = _start(["can.logger", "-i", "remote", "-c", url,
                                       "-f", str(tmp / "can.log")])
-        procs["tools.logger"] = _start(["tools.logger", "-i", "remote", "-c", url,
+        procs["tools.harness.logger"] = _start(["tools.harness.logger", "-i", "remote", "-c", url,
                                         "--log", str(tmp / "tools.log"),
                                         "--ready", str(tmp / "ready")])
-        _wait_for(lambda: (tmp / "ready").exists(), 30, "tools.logger to open its bus")
+        _wait_for(lambda: (tmp / "ready").exists(), 30, "tools.harness.logger to open its bus")
         first = procs["can.logger"].stdout.readline()  # "Connected to RemoteBus: ..."
         assert first.startswith("Connected to"), first
         with can.Bus(url, interface="remote") as bus:
@@ -254,7 +254,7 @@ def test_hub_ends_cleanly_on_sigterm(hub_stopped_under_loggers):
 
 def test_our_logger_ends_with_one_line_and_keeps_the_frames(hub_stopped_under_loggers):
     out, tmp = hub_stopped_under_loggers
-    status, _, err = out["tools.logger"]
+    status, _, err = out["tools.harness.logger"]
     assert status == 0, err
     assert err.strip().splitlines() == [
         f"logger: the hub closed the bus (websocket status 1001); 1 frames in {tmp / 'tools.log'}"]

@@ -1,6 +1,6 @@
-"""Algorithm modules import no I/O: can, cantools, time, logging, argparse (STYLE.md); the layering
-of the packages: dbc/ imports none of ecu/, plant/, tools/; ecu/ and plant/ not each other, and
-tools/ only from their process drivers."""
+"""Algorithm modules import no I/O: can, cantools, time, logging, argparse; the layers of the
+packages, lowest first: dbc < ecu, plant < harness < analysis < studies < cli (tools/ by job),
+every import pointing down, ecu/ and plant/ never importing each other."""
 from __future__ import annotations
 
 import ast
@@ -51,46 +51,107 @@ def test_the_check_catches_a_planted_import():
     assert forbidden_imports(planted) == ["can", "time", "logging.handlers"]
 
 
-def imported_packages(path: Path) -> set[str]:
-    """First components of every absolute import in a file."""
+def imported_modules(path: Path) -> set[str]:
+    """Every absolute import of a file, as dotted module names (a `from X import y` gives X.y
+    and X, so `from tools import cli` is seen as tools.cli)."""
     names = set()
     for node in ast.walk(ast.parse(path.read_text())):
         if isinstance(node, ast.Import):
-            names |= {a.name.split(".")[0] for a in node.names}
+            names |= {a.name for a in node.names}
         elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
-            names.add(node.module.split(".")[0])
+            names.add(node.module)
+            names |= {f"{node.module}.{a.name}" for a in node.names}
     return names
 
 
-def package_modules(package: str, drivers: bool = True) -> list[Path]:
-    """The modules of a package; without its process driver __main__.py if not `drivers`."""
-    return sorted(p for p in (ROOT / package).rglob("*.py") if drivers or p.name != "__main__.py")
+def imported_packages(path: Path) -> set[str]:
+    """First components of every absolute import in a file."""
+    return {name.split(".")[0] for name in imported_modules(path)}
 
 
-#: Who may import whom (docs/ARCHITECTURE.md, "Import rules"): dbc/ (the CAN layer) imports none
-#: of the others; ecu/ and plant/ import each other never, and tools/ only from their process
-#: drivers (__main__.py), which use its fault injection, link and process plumbing.
-@pytest.mark.parametrize("package, banned, drivers", [
-    ("dbc", {"ecu", "plant", "tools"}, True),
-    ("ecu", {"plant"}, True), ("plant", {"ecu"}, True),
-    ("ecu", {"tools"}, False), ("plant", {"tools"}, False)])
-def test_layering(package, banned, drivers):
-    files = package_modules(package, drivers)
-    assert files
-    for path in files:
-        assert not imported_packages(path) & banned, path
+#: The layers, lowest first (docs/ARCHITECTURE.md, "Layers"): a module imports only from its
+#: own layer and the layers below. ecu/ and plant/ share a layer and never import each other
+#: (the pure number parser ecu/numbers.py aside, which plant's process reaches through the
+#: harness). The node processes' drivers (ecu/__main__.py, plant/__main__.py) do the bus I/O of
+#: the harness: they sit in its layer, so they may use links, faults and process plumbing, and
+#: never analysis, studies or the CLI.
+LAYERS = ("dbc", "model", "harness", "analysis", "studies", "cli")
 
 
-def test_the_process_drivers_are_the_ones_that_use_tools():
-    for package in ("ecu", "plant"):
-        assert "tools" in imported_packages(ROOT / package / "__main__.py")
+def layer_of(module: str) -> str | None:
+    """The layer of a dotted module name of this project; None for a third-party module."""
+    parts = module.split(".")
+    if parts[0] == "dbc":
+        return "dbc"
+    if parts[0] in ("ecu", "plant"):
+        return "harness" if parts[-1] == "__main__" else "model"
+    if parts[0] == "tools":
+        if len(parts) == 1:
+            return "harness"  # the namespace itself holds nothing
+        if parts[1] == "entry":
+            return "cli"  # the `abs-sim` entry point, kept out of tools.cli so it loads light
+        return parts[1] if parts[1] in LAYERS else None
+    return None
 
 
-def test_the_layering_check_catches_a_planted_import(tmp_path):
+def module_name(path: Path) -> str:
+    rel = path.relative_to(ROOT).with_suffix("")
+    parts = list(rel.parts)
+    if parts[-1] == "__init__":
+        parts.pop()
+    return ".".join(parts)
+
+
+def project_modules() -> list[Path]:
+    return sorted(p for d in ("dbc", "ecu", "plant", "tools") for p in (ROOT / d).rglob("*.py"))
+
+
+def layer_violations(path: Path, name: str) -> list[str]:
+    """The imports of a file (module `name`) that point up the layers, or across ecu/plant."""
+    own = layer_of(name)
+    bad = []
+    for imp in sorted(imported_modules(path)):
+        target = layer_of(imp)
+        if target is None:
+            continue
+        if LAYERS.index(target) > LAYERS.index(own):
+            bad.append(f"{imp} ({target} above {own})")
+        elif own == target == "model" and imp.split(".")[0] != name.split(".")[0]:
+            bad.append(f"{imp} (ecu/ and plant/ do not import each other)")
+    return bad
+
+
+def test_every_tools_module_is_in_a_layer():
+    for path in (ROOT / "tools").rglob("*.py"):
+        name = module_name(path)
+        assert layer_of(name) is not None, f"{name}: tools/ holds harness, analysis, studies, cli"
+
+
+@pytest.mark.parametrize("path", project_modules(), ids=lambda p: str(p.relative_to(ROOT)))
+def test_imports_point_down_the_layers(path):
+    assert layer_violations(path, module_name(path)) == []
+
+
+def test_the_layer_check_catches_planted_imports(tmp_path):
     planted = tmp_path / "planted.py"
-    planted.write_text("from dbc.codec import Codec\nfrom tools.faults import FaultInjector\n"
-                       "import plant.node\nfrom ecu.numbers import decimal\n")
-    assert imported_packages(planted) == {"dbc", "tools", "plant", "ecu"}
+    planted.write_text("from dbc.codec import Codec\nfrom tools.analysis import kpi\n"
+                       "import plant.node\nfrom tools.cli.common import UsageError\n")
+    assert layer_violations(planted, "tools.harness.x") == [
+        "tools.analysis (analysis above harness)", "tools.analysis.kpi (analysis above harness)",
+        "tools.cli.common (cli above harness)",
+        "tools.cli.common.UsageError (cli above harness)"]
+    assert layer_violations(planted, "ecu.node") != []
+    assert layer_violations(planted, "tools.cli.x") == []
+    (tmp_path / "p2.py").write_text("from plant.model import Plant\n")
+    assert layer_violations(tmp_path / "p2.py", "ecu.node") == [
+        "plant.model (ecu/ and plant/ do not import each other)",
+        "plant.model.Plant (ecu/ and plant/ do not import each other)"]
+
+
+def test_the_process_drivers_are_the_ones_that_use_the_harness():
+    for package in ("ecu", "plant"):
+        assert "tools.harness" in {".".join(m.split(".")[:2])
+                                   for m in imported_modules(ROOT / package / "__main__.py")}
 
 
 @pytest.mark.parametrize("driver, foreign", [("ecu", "plant"), ("plant", "ecu")])
@@ -101,3 +162,17 @@ def test_a_node_process_loads_no_code_of_the_other_node(driver, foreign):
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
                          cwd=ROOT).stdout.split()
     assert set(out) <= {"ecu", "ecu.numbers"}, out
+
+
+@pytest.mark.parametrize("driver", ["ecu", "plant", "tools.harness.hub", "tools.harness.logger"])
+def test_a_node_process_loads_no_analysis_study_or_cli(driver):
+    """What a node process needs at run time is in the harness or below: loading its driver
+    (and everything it imports, also inside functions that run at start-up) pulls in none of
+    tools.analysis, tools.studies, tools.cli."""
+    code = (f"import sys, runpy, importlib; importlib.import_module('{driver}' if '{driver}'"
+            f".startswith('tools') else '{driver}.__main__'); print(' '.join(sorted(m for m in "
+            "sys.modules if m.split('.')[:2] in (['tools', 'analysis'], ['tools', 'studies'], "
+            "['tools', 'cli']))))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
+                         cwd=ROOT).stdout.split()
+    assert out == []

@@ -1,4 +1,4 @@
-"""`abs-sim inspect` (tools/inspection/): a log of a real `abs-sim run` reproduces the run's
+"""`abs-sim inspect` (tools/analysis/inspection/): a log of a real `abs-sim run` reproduces the run's
 KPIs, hand-made logs give the right E2E counts, damaged logs give one line and status 2."""
 from __future__ import annotations
 
@@ -15,7 +15,7 @@ import can
 import pytest
 
 from dbc.codec import Codec
-from tools import inspection as inspect_log
+from tools.analysis import inspection as inspect_log
 from tools.cli import main
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -501,7 +501,7 @@ def test_csv_into_a_missing_folder_is_one_line(system_run, tmp_path):
 def test_piped_text_is_plain_and_its_columns_never_run_together(system_run, tmp_path):
     """Through a pipe (not a terminal): no escape codes; every row of the message table has
     one field per column, so no two numbers run together (`1.7232002.904`)."""
-    from tools.inspection.report import MESSAGE_COLUMNS
+    from tools.analysis.inspection.report import MESSAGE_COLUMNS
 
     log, _ = system_run
     r = _cli("inspect", str(log))

@@ -1,4 +1,4 @@
-"""Tests for the reference slip (43) in plant.road_observer and the KPIs in tools.kpi."""
+"""Tests for the reference slip (43) in plant.road_observer and the KPIs in tools.analysis.kpi."""
 from __future__ import annotations
 
 import math
@@ -16,7 +16,7 @@ from plant.road_observer import (
     parse_source,
 )
 from plant.scenario import load_scenario
-from tools.kpi import LOCK_SLIP, SETTLE_TIME, kpis, stop_index
+from tools.analysis.kpi import LOCK_SLIP, SETTLE_TIME, kpis, stop_index
 
 # -- reference (43) -------------------------------------------------------------
 levels = st.floats(0.02, 0.6)
@@ -212,7 +212,7 @@ def test_slip_overshoot_at_jumps_is_the_peak_after_each_change():
 def test_a_stop_that_never_ended_is_a_problem_not_a_result():
     """A run in which the vehicle never got below 0.1 m/s has no stopping distance, and
     the health check says so (a warning; exit 1 unless a fault was asked for)."""
-    from tools.report import health
+    from tools.analysis.report import health
 
     t = np.arange(0.0, 2.0, 0.005)
     v = np.full_like(t, 16.0)  # still at 16 m/s when the run ended

@@ -100,7 +100,7 @@ def _paused_run(tmp_path: Path, who: str, pause: float, extra=()) -> tuple:
     return _finish(proc), running
 
 
-@pytest.mark.parametrize("who", ["ecu", "tools.hub"])
+@pytest.mark.parametrize("who", ["ecu", "tools.harness.hub"])
 def test_a_pause_shorter_than_the_reply_timeout_leaves_the_run_bit_identical(tmp_path, undisturbed, who):
     done, running = _paused_run(tmp_path, who, 2.0)
     assert running, "the run ended before the pause was over: it did not test the pause"

@@ -1,4 +1,4 @@
-"""The logger's simulated-time stamps (tools/logger.py SimClock) and the launcher's choice of them.
+"""The logger's simulated-time stamps (tools/harness/logger.py SimClock) and the launcher's choice of them.
 
 Frames are made with the DBC codec in the order a lockstep run puts them on
 the bus (plant/node.py outgoing(), then the ECU's cycle up to ECU_DIAG); the
@@ -11,8 +11,8 @@ import pytest
 
 from dbc.codec import Codec
 from dbc.frames import frame_bits, wire_bits
-from tools.launcher import LaunchError, SystemConfig, _log_time_args, run_system
-from tools.logger import SimClock, main
+from tools.harness.launcher import LaunchError, SystemConfig, _log_time_args, run_system
+from tools.harness.logger import SimClock, main
 
 PERIOD = 0.005
 BITRATE = 500_000

@@ -12,8 +12,8 @@ from pathlib import Path
 
 from plant.scenario import load_scenario
 from tools.cli import _report, main
-from tools.closedloop import RunConfig, run
-from tools.faults import parse_fault
+from tools.harness.closedloop import RunConfig, run
+from tools.harness.faults import parse_fault
 
 ROOT = Path(__file__).resolve().parents[1]
 SHORT = 'name = "short"\nv0 = 12.0\n[[segment]]\nsurface = "dry"\n'

@@ -18,8 +18,8 @@ import pytest
 
 from ecu.calibration import DEFAULT_CALIBRATION
 from plant.scenario import load_scenario
-from tools.closedloop import RunConfig, run
-from tools.kpi import trace_kpis
+from tools.harness.closedloop import RunConfig, run
+from tools.analysis.kpi import trace_kpis
 
 HELDOUT = sorted((Path(__file__).parent / "data" / "heldout_onboard").glob("*.toml"))
 BOUND_RATIO = 1.05  # issue 12: within 1.05 x the bound

@@ -232,8 +232,8 @@ def test_closed_loop_on_paper(ecu):
     the estimate within 50 % RMS of the true optimum (the measured values are in
     docs/REPRODUCTION.md)."""
     from plant.scenario import load_scenario
-    from tools.closedloop import RunConfig, run
-    from tools.report import run_kpis
+    from tools.harness.closedloop import RunConfig, run
+    from tools.analysis.report import run_kpis
 
     cfg = RunConfig(load_scenario("paper"), reference="onboard", ecu=ecu)
     tr = run(cfg)

@@ -15,7 +15,7 @@ from plant.road import Road
 from plant.scenario import load_scenario
 from plant.surfaces import SURFACES
 from plant.tyre import force_ratio
-from tools.closedloop import RunConfig, run
+from tools.harness.closedloop import RunConfig, run
 
 
 def one_surface_plant(name="dry", params=DEFAULT_PARAMS, **kw) -> Plant:

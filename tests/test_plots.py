@@ -1,4 +1,4 @@
-"""Tests for tools.plots: every figure is written as a real, non-trivial PNG; FAILSAFE is
+"""Tests for tools.analysis.plots: every figure is written as a real, non-trivial PNG; FAILSAFE is
 drawn apart from the normal low-speed cut-off."""
 from __future__ import annotations
 
@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 
 from plant.scenario import load_scenario
-from tools import plots
-from tools.closedloop import RunConfig, run
-from tools.faults import parse_fault
-from tools.plots import write_all
+from tools.analysis import plots
+from tools.harness.closedloop import RunConfig, run
+from tools.harness.faults import parse_fault
+from tools.analysis.plots import write_all
 
 ENGINEER = {"fig7f_pressure_valves.png", "fig7g_start_zoom.png", "fig7h_adaptation.png",
             "fig7i_rule_surface.png",

@@ -1,4 +1,4 @@
-"""UN R13-H Annex 6 in simulation (tools/r13h.py): the Appendix 2 formulas against hand
+"""UN R13-H Annex 6 in simulation (tools/studies/r13h.py): the Appendix 2 formulas against hand
 calculations, the lock measure, and short reports for the ODAFNC and for plain braking."""
 import json
 import math
@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from plant.model import Plant
-from tools import r13h
-from tools.r13h import (Axles, braking_rate, crossing_time, epsilon, interval_time, k_front,
+from tools.studies import r13h
+from tools.studies.r13h import (Axles, braking_rate, crossing_time, epsilon, interval_time, k_front,
                         k_rear, k_vehicle, lock_episodes, mean_time, r13h_report)
 
 # -- Appendix 2 formulas -----------------------------------------------------------------------

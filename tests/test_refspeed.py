@@ -16,7 +16,7 @@ from ecu.firmware.qformat import Q8
 from ecu.floatref.refspeed import FloatRefSpeed
 from ecu.refspeed_calibration import DEFAULT_REFSPEED, derive
 from plant.scenario import load_scenario
-from tools.closedloop import RunConfig, run
+from tools.harness.closedloop import RunConfig, run
 
 RC = DEFAULT_REFSPEED
 FRC = derive(RC)
@@ -332,7 +332,7 @@ HELDOUT_CASES = [
 
 def _kpis(scenario, **kw) -> dict:
     from ecu.calibration import DEFAULT_CALIBRATION
-    from tools.kpi import trace_kpis
+    from tools.analysis.kpi import trace_kpis
 
     if isinstance(scenario, str):
         scenario = load_scenario(scenario)

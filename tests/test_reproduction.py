@@ -1,4 +1,4 @@
-"""`abs-sim reproduce` (tools/reproduction.py): both bounds, and a gap decomposition whose parts
+"""`abs-sim reproduce` (tools/studies/reproduction.py): both bounds, and a gap decomposition whose parts
 add up to the gaps by construction."""
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ import random
 import pytest
 
 from tools import cli
-from tools.reproduction import PART_RUNS, PARTS, decompose
+from tools.studies.reproduction import PART_RUNS, PARTS, decompose
 
 def test_the_parts_telescope_for_any_distances():
     """Each part is one run minus the one before: the sum is the total, whatever the runs give."""

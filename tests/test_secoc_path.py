@@ -194,7 +194,7 @@ def test_a_node_without_a_key_option_is_refused_in_one_line(node):
 def test_the_launcher_hands_the_key_through_an_inherited_pipe_only(monkeypatch):
     """Never on the command line or in the environment: --key-fd N, pass_fds=(N,), the 16 bytes
     in the pipe."""
-    from tools import launcher
+    from tools.harness import launcher
 
     seen = []
 

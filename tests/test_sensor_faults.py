@@ -7,9 +7,9 @@ import pytest
 
 from ecu.calibration import DEFAULT_CALIBRATION as CAL
 from plant.scenario import load_scenario
-from tools.closedloop import RunConfig, run
-from tools.faults import FaultError, bus_faults, parse_fault, sensor_faults
-from tools.kpi import trace_kpis
+from tools.harness.closedloop import RunConfig, run
+from tools.harness.faults import FaultError, bus_faults, parse_fault, sensor_faults
+from tools.analysis.kpi import trace_kpis
 
 FAILSAFE = 2
 

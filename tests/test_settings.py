@@ -19,7 +19,7 @@ from ecu.calibration import DEFAULT_CALIBRATION, OdafncCalibration
 from ecu.settings import FIXED, SETTINGS, apply_settings, describe, settable
 from plant.scenario import load_scenario
 from tools import cli
-from tools.closedloop import RunConfig, run
+from tools.harness.closedloop import RunConfig, run
 
 def test_every_field_has_a_table_entry_or_a_reason():
     for f in fields(OdafncCalibration):

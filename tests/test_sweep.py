@@ -1,4 +1,4 @@
-"""`abs-sim sweep` (tools/sweep.py, tools/cli/sweep.py): the pool and a LocalCluster give the
+"""`abs-sim sweep` (tools/studies/sweep.py, tools/cli/sweep.py): the pool and a LocalCluster give the
 same rows, a sample's row depends only on the seed and its index, the rerun command of a
 worst sample reproduces its row, bad TOML is one line and exit 2.
 
@@ -18,7 +18,7 @@ from pathlib import Path
 import pytest
 
 from plant.scenario import parse_scenario
-from tools import sweep
+from tools.studies import sweep
 from tools.cli import main
 
 SMALL = """

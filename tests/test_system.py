@@ -35,7 +35,7 @@ from dbc.bus import can_id
 from dbc.codec import Codec
 from dbc.frames import EFF_FLAG, RTR_FLAG
 from ecu.node import INPUTS
-from tools.launcher import Children, LaunchError, SystemConfig, run_system
+from tools.harness.launcher import Children, LaunchError, SystemConfig, run_system
 
 ROOT = Path(__file__).resolve().parents[1]
 DBC = Path(dbc.__file__).parent / "abs.dbc"
@@ -335,7 +335,7 @@ def _assert_trace_equals_simulate(result: dict, scenario: str) -> None:
     import numpy as np
 
     from plant.scenario import load_scenario
-    from tools.closedloop import RunConfig, run, theta_meta, trace_from_rows
+    from tools.harness.closedloop import RunConfig, run, theta_meta, trace_from_rows
 
     cfg = RunConfig(load_scenario(scenario), ecu="fixed")
     sim = run(cfg)
@@ -359,7 +359,7 @@ def test_a_signal_held_during_a_fork_leaves_the_child_known(monkeypatch):
     ends it and it dies of the launcher's death signal after the launcher's last line (the
     hub's PORT line into a closed pipe: a BrokenPipeError traceback after "abs-sim:
     interrupted", 2 in 5 rounds of seven Ctrl-Cs at 0.6-1.2 s under load before the fix)."""
-    import tools.launcher as launcher
+    import tools.harness.launcher as launcher
 
     real = subprocess.Popen
 
@@ -506,7 +506,7 @@ def test_sigkill_of_the_launcher_leaves_no_process(tmp_path):
     try:
         kids = _at_work(proc, log)
         assert sorted(c.split(" -m ")[1].split()[0] for c in kids.values()) == [
-            "ecu", "plant", "tools.hub", "tools.logger"]
+            "ecu", "plant", "tools.harness.hub", "tools.harness.logger"]
         os.kill(proc.pid, signal.SIGKILL)
         proc.wait(timeout=10)
         _wait_until(lambda: not any(_alive(pid) for pid in kids), 20,
@@ -639,7 +639,7 @@ def _listeners(port: int) -> list[str]:
 
 
 def test_hub_listens_on_loopback_only():
-    hub = subprocess.Popen([sys.executable, "-m", "tools.hub", "--port", "0"], cwd=ROOT,
+    hub = subprocess.Popen([sys.executable, "-m", "tools.harness.hub", "--port", "0"], cwd=ROOT,
                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         ready, _, _ = select.select([hub.stdout], [], [], 30)
@@ -825,7 +825,7 @@ def test_hub_elsewhere_needs_the_option_and_warns(tmp_path, short_toml):
 
 
 def test_hub_binds_the_address_it_is_given():
-    hub = subprocess.Popen([sys.executable, "-m", "tools.hub", "--host", "127.0.0.2", "--port", "0"],
+    hub = subprocess.Popen([sys.executable, "-m", "tools.harness.hub", "--host", "127.0.0.2", "--port", "0"],
                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         ready, _, _ = select.select([hub.stdout], [], [], 30)
@@ -841,7 +841,7 @@ def test_hub_binds_the_address_it_is_given():
             hub.wait()
 
 
-# --- the log's clock: simulated time in lockstep (tools/logger.py SimClock) --------------
+# --- the log's clock: simulated time in lockstep (tools/harness/logger.py SimClock) --------------
 
 LOG_PERIOD = _CODEC.by_name["WHEEL_SPEEDS"].cycle_time / 1000.0  # s, the plant's period
 
@@ -871,7 +871,7 @@ def _period_starts_off_grid(frames: list[can.Message]) -> float:
 def test_inspect_reads_the_sim_time_log(lockstep_runs):
     """`abs-sim inspect` on the sim-time log gives the run's KPIs (the tolerances of
     tests/test_inspect.py) and the DBC's 5 ms period on the log's own clock."""
-    from tools.inspection import inspect_log
+    from tools.analysis.inspection import inspect_log
 
     run, _, log = lockstep_runs["paper", "run"]
     kpi = run.json()

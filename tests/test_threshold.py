@@ -18,8 +18,8 @@ from ecu.floatref import mode as modes
 from ecu.calibration import DEFAULT_CALIBRATION
 from ecu.floatref.controller import EcuInputs
 from ecu.node import ECU_KINDS, EcuNode
-from tools.closedloop import CONTROLLERS
-from tools.kpi import pressure_cycle_rate
+from tools.harness.closedloop import CONTROLLERS
+from tools.analysis.kpi import pressure_cycle_rate
 
 CAL = DEFAULT_CALIBRATION
 THR = b.DEFAULT_THRESHOLD
@@ -228,7 +228,7 @@ def test_node_transmits_hold_as_both_duties_zero():
 @pytest.fixture(scope="module")
 def paper_threshold():
     from plant.scenario import load_scenario
-    from tools.closedloop import RunConfig, run
+    from tools.harness.closedloop import RunConfig, run
 
     log = []
     orig = b.ThresholdAbs.step
@@ -247,7 +247,7 @@ def paper_threshold():
 
 
 def test_paper_no_wheel_lock_above_the_cutoff(paper_threshold):
-    from tools.kpi import trace_kpis
+    from tools.analysis.kpi import trace_kpis
 
     trace, _ = paper_threshold
     k = trace_kpis(trace, CAL.cutoff_speed)

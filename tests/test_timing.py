@@ -1,4 +1,4 @@
-"""CAN timing (tools/timing.py, `abs-sim timing`) against hand-computed cases (docs/CAN_TIMING.md).
+"""CAN timing (tools/analysis/timing.py, `abs-sim timing`) against hand-computed cases (docs/CAN_TIMING.md).
 
 Frame times C in the comments are 55 + 10 s bits / bitrate (11-bit ids);
 tau = 1 / bitrate. All jitters are 0 unless stated.
@@ -16,7 +16,7 @@ import pytest
 from cantools.database.can import Database, Message
 
 from dbc.frames import fd_frame_bits
-from tools import timing
+from tools.analysis import timing
 from tools.cli import main
 
 ROOT = Path(__file__).resolve().parents[1]

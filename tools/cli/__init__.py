@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import sys
 
-from tools.proc import OneLineParser
+from tools.harness.proc import OneLineParser
 from tools.cli import (bench, bench_bus, campaign, inspect, params, r13h, reproduce, run,
                        simulate, sweep, timing)
 from tools.cli.common import UsageError, report_run

@@ -1,4 +1,4 @@
-"""`abs-sim bench`: the ECU step time, fixed vs float, and its scaling (tools/bench.py)."""
+"""`abs-sim bench`: the ECU step time, fixed vs float, and its scaling (tools/studies/bench.py)."""
 from __future__ import annotations
 
 import json
@@ -7,7 +7,7 @@ from tools.cli.common import UsageError, add_json
 
 
 def _do_bench(args) -> int:
-    from tools import bench
+    from tools.studies import bench
 
     if args.steps < 100:
         raise UsageError("--steps must be at least 100")

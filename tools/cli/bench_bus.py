@@ -1,5 +1,5 @@
 """`abs-sim bench-bus`: the frame round trip through the hub and the lockstep speed
-(tools/bench_bus.py)."""
+(tools/studies/bench_bus.py)."""
 from __future__ import annotations
 
 import json
@@ -8,7 +8,7 @@ from tools.cli.common import UsageError, add_json, scenario
 
 
 def _do_bench_bus(args) -> int:
-    from tools import bench_bus
+    from tools.studies import bench_bus
 
     scenario(args.scenario)  # a bad scenario is one line here, not a failed plant process
     if args.frames < 100:

@@ -1,4 +1,4 @@
-"""`abs-sim campaign`: the fault matrix on paper (tools/campaign.py; docs/RELIABILITY.md),
+"""`abs-sim campaign`: the fault matrix on paper (tools/studies/campaign.py; docs/RELIABILITY.md),
 with a progress bar (rich) on a terminal."""
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ from tools.cli.common import add_json
 
 
 def _do_campaign(args) -> int:
-    from tools import campaign
+    from tools.studies import campaign
 
     faults = campaign.QUICK if args.quick else campaign.ATTACK if args.attacks else campaign.FULL
     if sys.stderr.isatty():

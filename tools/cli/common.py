@@ -10,7 +10,7 @@ from pathlib import Path
 
 from plant.road_observer import parse_source
 from plant.scenario import ScenarioError, load_scenario
-from tools.closedloop import BOUNDS, CONTROLLERS, ECUS, run
+from tools.harness.closedloop import BOUNDS, CONTROLLERS, ECUS, run
 
 
 class UsageError(Exception):
@@ -113,7 +113,7 @@ def calibration(specs):
 
 def faults(specs) -> tuple:
     """The parsed --fault specifications; UsageError on a bad one."""
-    from tools.faults import FaultError, parse_fault
+    from tools.harness.faults import FaultError, parse_fault
 
     try:
         return tuple(parse_fault(s) for s in specs or ())
@@ -143,7 +143,7 @@ def report_run(trace, cfg, args, intended: bool = False) -> int:
     The exit status: 1 if the run went wrong in a way the KPIs do not show (the
     ECU never answered, FAILSAFE latched, lockstep replies missed) and no fault
     was asked for (`intended`); the problems are printed as warnings either way."""
-    from tools.report import failsafe_in_stop, fault_summary, health, kpi_table, run_kpis
+    from tools.analysis.report import failsafe_in_stop, fault_summary, health, kpi_table, run_kpis
 
     has_ecu = cfg.controller not in BOUNDS
     k = run_kpis(trace, cfg, has_ecu)
@@ -152,7 +152,7 @@ def report_run(trace, cfg, args, intended: bool = False) -> int:
     if args.plot:
         from dataclasses import replace
 
-        from tools import plots
+        from tools.analysis import plots
 
         runs = {
             "ODAFNC, table reference": replace(cfg, controller="odafnc", reference="table"),

@@ -1,5 +1,5 @@
 """`abs-sim inspect`: message statistics, E2E checks, the ECU's modes and the KPIs of a CAN
-log of `abs-sim run` (tools/inspection/)."""
+log of `abs-sim run` (tools/analysis/inspection/)."""
 from __future__ import annotations
 
 import json
@@ -8,8 +8,8 @@ from tools.cli.common import UsageError, add_json
 
 
 def _do_inspect(args) -> int:
-    from tools import inspection
-    from tools.report import finite
+    from tools.analysis import inspection
+    from tools.analysis.report import finite
 
     key = None
     if args.key_file:

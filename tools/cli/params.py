@@ -1,12 +1,12 @@
 """`abs-sim params`: derived figures of the plant parameters and surfaces, and the
---ecu-set names (tools/params_report.py)."""
+--ecu-set names (tools/analysis/params_report.py)."""
 from __future__ import annotations
 
 import json
 
 
 def _do_params(args) -> int:
-    from tools import params_report
+    from tools.analysis import params_report
 
     if args.json:
         print(json.dumps(params_report.report()))

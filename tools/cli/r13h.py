@@ -1,4 +1,4 @@
-"""`abs-sim r13h`: the UN R13-H Annex 6 anti-lock tests in simulation (tools/r13h.py,
+"""`abs-sim r13h`: the UN R13-H Annex 6 anti-lock tests in simulation (tools/studies/r13h.py,
 docs/REGULATION.md); exit 0 when every simulated test passes, 1 when one fails."""
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ import sys
 
 def _do_r13h(args) -> int:
     from tools.cli.common import UsageError, calibration, check_onboard
-    from tools.r13h import r13h_report, render
+    from tools.studies.r13h import r13h_report, render
 
     check_onboard(args.controller, args.reference)
     try:
@@ -25,8 +25,8 @@ def _do_r13h(args) -> int:
 def add_subparser(subparsers) -> None:
     """The `r13h` subcommand and its options."""
     from tools.cli.common import add_ecu_set, add_json, reference
-    from tools.closedloop import BOUNDS, CONTROLLERS, ECUS
-    from tools.r13h import TESTS
+    from tools.harness.closedloop import BOUNDS, CONTROLLERS, ECUS
+    from tools.studies.r13h import TESTS
 
     p = subparsers.add_parser("r13h", help="UN R13-H Annex 6 anti-lock tests in simulation")
     p.add_argument("--controller", default="odafnc",

@@ -1,15 +1,15 @@
 """`abs-sim reproduce`: the baselines, both bounds and the gap decomposition of a scenario
-(tools/reproduction.py; docs/REPRODUCTION.md)."""
+(tools/studies/reproduction.py; docs/REPRODUCTION.md)."""
 from __future__ import annotations
 
 import json
 
 from tools.cli.common import add_ecu_set, add_json, calibration, scenario
-from tools.closedloop import RunConfig
+from tools.harness.closedloop import RunConfig
 
 
 def _do_reproduce(args) -> int:
-    from tools import reproduction
+    from tools.studies import reproduction
 
     cal = calibration(args.ecu_set)
     if args.onboard:  # issue 12 item 4: the onboard estimator against the oracles

@@ -1,15 +1,15 @@
 """`abs-sim run`: the plant, the ECU and a logger as separate processes on a bus
-(tools/launcher.py), reported as simulate reports."""
+(tools/harness/launcher.py), reported as simulate reports."""
 from __future__ import annotations
 
 import dataclasses
 import sys
 
-from tools.proc import bitrate, positive_number
+from tools.harness.proc import bitrate, positive_number
 from tools.cli.common import (UsageError, add_json, add_plot, add_run_options, calibration,
                               faults, run_reference, plot_dir, report_run, scenario,
                               warn_grade_without_drive)
-from tools.closedloop import BOUNDS, RunConfig
+from tools.harness.closedloop import BOUNDS, RunConfig
 
 #: Timestamps of the run's log: the simulated time of each frame, or the wall clock.
 LOG_TIMES = ("sim", "wall")
@@ -43,7 +43,7 @@ def _check(args, bus) -> None:
 
 def system_config(args, parsed, bus):
     """The launcher's SystemConfig of the arguments; `log_time` only where the launcher has it."""
-    from tools.launcher import SystemConfig
+    from tools.harness.launcher import SystemConfig
 
     extra = {}
     if "log_time" in {f.name for f in dataclasses.fields(SystemConfig)}:
@@ -60,8 +60,8 @@ def system_config(args, parsed, bus):
 
 
 def _do_run(args) -> int:
-    from tools.closedloop import attach_onboard, theta_meta, trace_from_rows
-    from tools.launcher import LaunchError, ReplyTimeout, fault_meta, run_system
+    from tools.harness.closedloop import attach_onboard, theta_meta, trace_from_rows
+    from tools.harness.launcher import LaunchError, ReplyTimeout, fault_meta, run_system
 
     sc = scenario(args.scenario)
     warn_grade_without_drive(sc, args.controller)
@@ -105,7 +105,7 @@ def _do_run(args) -> int:
         # the ECU's clock runs on after the plant's last period, and its inputs then time out:
         # a FAILSAFE after the stop. The JSON counts the stop's entries (as the warning and the
         # exit status do) and gives the later ones apart
-        from tools.report import failsafe_in_stop
+        from tools.analysis.report import failsafe_in_stop
 
         during = failsafe_in_stop(trace)
         if trace.meta["failsafe_entries"] > during:
@@ -143,7 +143,7 @@ def add_subparser(subparsers) -> None:
     p.add_argument("--fault", action="append", metavar="KIND[:ARGS]",
                    help="a bus fault as in simulate, a third node (flood:ID:RATE, spoof:MSG, "
                         "fuzz:N), or kill:PROC@T (ecu, plant, hub, logger at simulated time T); "
-                        "repeatable; bus faults need --mode lockstep (tools/faults.py)")
+                        "repeatable; bus faults need --mode lockstep (tools/harness/faults.py)")
     p.add_argument("--seed", type=int, default=0, help="seed of the fault injectors")
     p.add_argument("--reply-timeout", type=positive_number, default=5.0,
                    help="lockstep: wall-clock s the plant waits for the ECU's reply to each period "

@@ -1,4 +1,4 @@
-"""`abs-sim simulate`: the plant and the controller in one process (tools/closedloop.py)."""
+"""`abs-sim simulate`: the plant and the controller in one process (tools/harness/closedloop.py)."""
 from __future__ import annotations
 
 import sys
@@ -6,7 +6,7 @@ import sys
 from tools.cli.common import (UsageError, add_json, add_plot, add_run_options, calibration,
                               faults, run_reference, plot_dir, report_run, scenario,
                               warn_grade_without_drive)
-from tools.closedloop import RunConfig, run
+from tools.harness.closedloop import RunConfig, run
 
 
 def _do_simulate(args) -> int:
@@ -37,6 +37,6 @@ def add_subparser(subparsers) -> None:
                         "dup:P, reorder:P, corrupt:P, stale:P, delay:N, flood:ID:RATE[:START[:DUR]], "
                         "spoof:MSG, fuzz:N[:RATE]; sensor faults wheel-dead:WHEEL[:START], "
                         "wheel-noise:WHEEL:SIGMA[:START], wheel-dropout:WHEEL:SPEED, "
-                        "accel-stuck[:START] (tools/faults.py)")
+                        "accel-stuck[:START] (tools/harness/faults.py)")
     p.add_argument("--seed", type=int, default=0, help="seed of the fault injector")
     p.set_defaults(func=_do_simulate)

@@ -1,5 +1,5 @@
 """`abs-sim sweep`: Monte-Carlo robustness over sampled cars, roads, ECU periods and faults
-(tools/sweep.py) on a local process pool or a Dask cluster."""
+(tools/studies/sweep.py) on a local process pool or a Dask cluster."""
 from __future__ import annotations
 
 import json
@@ -41,7 +41,7 @@ def _progress(enabled: bool):
 def _do_sweep(args) -> int:
     from tools.cli import common
     from tools.cli.common import UsageError
-    from tools import sweep
+    from tools.studies import sweep
 
     merged = _merge(args) if args.merge else None
     try:
@@ -109,7 +109,7 @@ def _do_sweep(args) -> int:
                  "cpu_s_total": sum(cpu), "cpu_s_per_sample": sum(cpu) / len(cpu),
                  # dask: the wall time to start the LocalCluster (or connect), within wall_s
                  "startup_s": timings.get("startup_s")})
-    from tools.report import finite
+    from tools.analysis.report import finite
 
     result = finite({"samples": len(rows), "rows": rows, "summary": summ})
     if args.out is not None:
@@ -128,7 +128,7 @@ def _merge(args) -> tuple[list[dict], float]:
     """--merge: the rows of the sweep.json files of one sweep split with --first (the same
     seed, distributions, controller and reference), in index order, and their CPU seconds;
     args take the sweep's seed, config, controller and reference."""
-    from tools import sweep
+    from tools.studies import sweep
     from tools.cli.common import UsageError
 
     rows, cpu, first = {}, 0.0, None
@@ -159,7 +159,7 @@ def _worst(spec, args, index: int) -> dict:
     """A worst sample's entry: the command that reruns it alone and, with --out, its
     scenario file in DIR/worst/ and the `abs-sim simulate` command of its ECU run (5 ms
     period and the odafnc/table default only: simulate has no other period)."""
-    from tools import sweep
+    from tools.studies import sweep
 
     entry = {"sample": index, "command": sweep.rerun_command(args.seed, index, args.config,
                                                              args.controller, args.reference)}
@@ -176,8 +176,8 @@ def _worst(spec, args, index: int) -> dict:
 
 def _text(result: dict) -> str:
     """The summary as a table, then the worst samples with their rerun commands."""
-    from tools.report import fmt
-    from tools.tables import render, table
+    from tools.analysis.report import fmt
+    from tools.analysis.tables import render, table
 
     s = result["summary"]
 
@@ -232,7 +232,7 @@ def _index(text: str) -> int:
 def add_subparser(subparsers) -> None:
     """The `sweep` subcommand and its options."""
     from tools.cli.common import add_json, reference
-    from tools.closedloop import BOUNDS, CONTROLLERS
+    from tools.harness.closedloop import BOUNDS, CONTROLLERS
 
     p = subparsers.add_parser("sweep", help="Monte-Carlo robustness: sampled cars, roads, ECU "
                                             "periods and faults on a process pool or Dask")
@@ -241,7 +241,7 @@ def add_subparser(subparsers) -> None:
                    help="seed of the sweep; sample i draws from SeedSequence([seed, i]) (default: 0)")
     p.add_argument("--config", metavar="FILE",
                    help="TOML file of the distributions (default: the built-in "
-                        "tools/data/sweep_default.toml; docs/ASSUMPTIONS.md)")
+                        "tools/studies/data/sweep_default.toml; docs/ASSUMPTIONS.md)")
     p.add_argument("--workers", type=_count, default=os.cpu_count() or 1,
                    help="worker processes of the pool or of the LocalCluster (default: the CPU count)")
     p.add_argument("--engine", choices=("pool", "dask"), default="pool",

@@ -1,15 +1,15 @@
-"""`abs-sim timing`: worst-case CAN bus load and response times of a DBC (tools/timing.py)."""
+"""`abs-sim timing`: worst-case CAN bus load and response times of a DBC (tools/analysis/timing.py)."""
 from __future__ import annotations
 
 import json
 from pathlib import Path
 
-from tools.proc import bitrate
+from tools.harness.proc import bitrate
 from tools.cli.common import UsageError, add_json
 
 
 def _do_timing(args) -> int:
-    from tools import timing
+    from tools.analysis import timing
 
     if args.bitrate <= 0:
         raise UsageError(f"--bitrate must be a positive number of bit/s, got {args.bitrate}")

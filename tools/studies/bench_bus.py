@@ -3,9 +3,9 @@
 Round trip: a ping frame from this process through the hub (a separate
 process) to an echo process and back, N times, one at a time.
 Lockstep: `abs-sim run` on `paper`: the simulated time over the wall-clock time of the
-whole run (tools/launcher.py run_system from start to end: the processes' start, the
+whole run (tools/harness/launcher.py run_system from start to end: the processes' start, the
 lockstep loop and their stop); the plant's loop alone is `loop_wall_s` in its report.
-    python -m tools.bench_bus --echo ws://127.0.0.1:PORT/   (the echo node)
+    python -m tools.studies.bench_bus --echo ws://127.0.0.1:PORT/   (the echo node)
 """
 from __future__ import annotations
 
@@ -39,14 +39,14 @@ def echo(channel: str) -> int:
 
 def round_trip(frames: int = 2000) -> dict:
     """Median and p99 round trip (us) of one frame through the hub to the echo node and back."""
-    from tools.launcher import Children, _hub_port
+    from tools.harness.launcher import Children, _hub_port
 
     children = Children()
     try:
-        hub = children.start("hub", ["tools.hub", "--host", "127.0.0.1", "--port", "0"],
+        hub = children.start("hub", ["tools.harness.hub", "--host", "127.0.0.1", "--port", "0"],
                              stdout=subprocess.PIPE, text=True)
         channel = f"ws://127.0.0.1:{_hub_port(hub)}/"
-        node = children.start("echo", ["tools.bench_bus", "--echo", channel],
+        node = children.start("echo", ["tools.studies.bench_bus", "--echo", channel],
                               stdout=subprocess.PIPE, text=True)
         if node.stdout.readline().strip() != "READY":
             raise RuntimeError("the echo node did not start")
@@ -78,7 +78,7 @@ def lockstep_speed(scenario: str = "paper") -> dict:
     import tempfile
     from pathlib import Path
 
-    from tools.launcher import SystemConfig, run_system
+    from tools.harness.launcher import SystemConfig, run_system
 
     log = str(Path(tempfile.mkdtemp(prefix="abs-bench-")) / "bench.log")
     t0 = time.perf_counter()
@@ -91,7 +91,7 @@ def lockstep_speed(scenario: str = "paper") -> dict:
 
 
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(prog="python -m tools.bench_bus")
+    p = argparse.ArgumentParser(prog="python -m tools.studies.bench_bus")
     p.add_argument("--echo", metavar="CHANNEL",
                    help="run as the echo node on this hub channel (started by abs-sim bench-bus)")
     args = p.parse_args(argv)

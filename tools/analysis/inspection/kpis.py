@@ -1,7 +1,7 @@
 """The KPIs of a replayed log and what the log says about the run: the scenario (a built-in
 one matching v0 and the surface changes), the controller, the reference.
 
-The KPIs are tools.kpi.kpis on the per-period arrays: distance by the trapezoid
+The KPIs are tools.analysis.kpi.kpis on the per-period arrays: distance by the trapezoid
 rule over the logged vehicle speed (checked against PLANT_TRUTH_B.Distance), slip
 from the logged wheel and vehicle speeds, active periods from ECU_DIAG.Mode (a
 period without a valid ECU_DIAG, e.g. after the ECU died, is not active).
@@ -16,7 +16,7 @@ from dbc import scaling
 from ecu.firmware.mode import ACTIVE, STANDBY
 from plant.model import SLIP_SPEED_FLOOR, STOP_SPEED
 from plant.params import BAR
-from tools.inspection.periods import ffill, with_stop
+from tools.analysis.inspection.periods import ffill, with_stop
 
 #: Reference sources tried when the scenario is known (a fixed reference is recognised directly).
 REFERENCE_SOURCES = ("table", "optimizer")
@@ -27,10 +27,10 @@ REFERENCE_MIN_SPEED = 1.0
 
 
 def kpis_of(p: dict, axis: dict, meta: dict, warnings: list, has_ecu: bool):
-    """The KPI dictionary (tools.kpi keys) and the distance cross-check."""
+    """The KPI dictionary (tools.analysis.kpi keys) and the distance cross-check."""
     from ecu.calibration import DEFAULT_CALIBRATION
     from plant.params import DEFAULT_PARAMS
-    from tools.kpi import kpis
+    from tools.analysis.kpi import kpis
 
     none = {"stopping_distance_m": None, "stopping_time_s": None,
             "slip_rms_error": {"front": None, "rear": None}, "wheel_lock_s": None,
@@ -69,7 +69,7 @@ def kpis_of(p: dict, axis: dict, meta: dict, warnings: list, has_ecu: bool):
                         "no slip RMS error or overshoot")
     v_est = q.get("v_est")
     if v_est is not None and np.isfinite(v_est).any():  # issue 12: the ECU's ECU_REFSPEED
-        from tools.kpi import speed_error_rms
+        from tools.analysis.kpi import speed_error_rms
 
         k["vehicle_speed_error_rms"] = speed_error_rms(v, v_est, active)
     if k["stopping_distance_m"] is None:

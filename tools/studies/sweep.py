@@ -1,10 +1,10 @@
 """Monte-Carlo robustness sweep (`abs-sim sweep`): sampled cars, roads, ECU periods and faults.
 
-The distributions come from a TOML file (tools/data/sweep_default.toml is the built-in one;
+The distributions come from a TOML file (tools/studies/data/sweep_default.toml is the built-in one;
 docs/ASSUMPTIONS.md, "Sweep distributions"). Sample i of seed s draws from its own
 generator, numpy SeedSequence([s, i]), in a fixed order, so its row is the same whichever
 worker, process pool or Dask cluster ran it. Each sample brakes its car on its road with the
-ECU in memory (tools/closedloop.py, the engine of `abs-sim simulate`) and, for the bound,
+ECU in memory (tools/harness/closedloop.py, the engine of `abs-sim simulate`) and, for the bound,
 with `ideal-actuator` and the `optimizer` reference on the same car and road.
 """
 from __future__ import annotations
@@ -124,7 +124,7 @@ def _check_value(name: str, value: Any, key: str, source: str):
         if not isinstance(value, str) or value not in SURFACES:
             raise _fail(source, key, f"unknown surface {value!r} (valid: {', '.join(SURFACES)})")
         return value
-    from tools.faults import FaultError, parse_fault
+    from tools.harness.faults import FaultError, parse_fault
 
     if not isinstance(value, str):
         raise _fail(source, key, f"must be a fault string such as 'drop:0.01' or 'none', got {value!r}")
@@ -212,7 +212,7 @@ def load_config(spec: str | None = None) -> SweepSpec:
     """The SweepSpec of a TOML file path, or the built-in distributions (None)."""
     if spec is None or spec == DEFAULT_CONFIG:
         source = DEFAULT_CONFIG
-        text = (resources.files("tools") / "data" / "sweep_default.toml").read_bytes()
+        text = (resources.files("tools.studies") / "data" / "sweep_default.toml").read_bytes()
     else:
         source = spec
         text = read_toml_file(spec, SweepConfigError, "sweep")
@@ -306,8 +306,8 @@ def draw_sample(spec: SweepSpec, seed: int, index: int) -> Sample:
 def run_configs(spec: SweepSpec, seed: int, sample: Sample):
     """The two runs of a sample: (the ECU's, the bound's) closedloop.RunConfig."""
     from ecu.calibration import DEFAULT_CALIBRATION
-    from tools.closedloop import RunConfig
-    from tools.faults import parse_fault
+    from tools.harness.closedloop import RunConfig
+    from tools.harness.faults import parse_fault
 
     cal = replace(DEFAULT_CALIBRATION, period=sample.period_ms * 1.0e-3)
     scenario = sample.scenario(seed)
@@ -320,8 +320,8 @@ def run_configs(spec: SweepSpec, seed: int, sample: Sample):
 
 def run_sample(spec: SweepSpec, seed: int, index: int) -> dict:
     """One sample's row (COLUMNS): the ECU's stop and its bound on the same car and road."""
-    from tools.closedloop import BOUNDS, run
-    from tools.report import run_kpis
+    from tools.harness.closedloop import BOUNDS, run
+    from tools.analysis.report import run_kpis
 
     sample = draw_sample(spec, seed, index)
     ecu_cfg, bound_cfg = run_configs(spec, seed, sample)

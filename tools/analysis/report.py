@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 
-from tools.tables import render, table
+from tools.analysis.tables import render, table
 
 
 def fmt(value, unit="") -> str:
@@ -116,9 +116,9 @@ def health(k: dict, has_ecu: bool, failsafe: int, secoc_nodes: dict | None = Non
 
 
 def run_kpis(trace, cfg, has_ecu: bool) -> dict:
-    """The KPI dictionary of one run (the JSON of simulate and run): tools.kpi's KPIs, the
+    """The KPI dictionary of one run (the JSON of simulate and run): tools.analysis.kpi's KPIs, the
     ECU's FAILSAFE entries, the plant's fallback periods, missed cycles and what faults did."""
-    from tools.kpi import trace_kpis
+    from tools.analysis.kpi import trace_kpis
 
     k = trace_kpis(trace, cfg.calibration.cutoff_speed)
     k["failsafe_entries"] = trace.meta.get("failsafe_entries") if has_ecu else 0  # the ECU's count

@@ -1,10 +1,10 @@
 """The bus between the plant node and the ECU node, period by period, with the faults in one place.
 
-`BusLink` is what the bus does to the frames of one period (tools/faults.py):
+`BusLink` is what the bus does to the frames of one period (tools/harness/faults.py):
 the third node's frames, the seeded injector in front of each receiver's
 validation, and the count of third-node frames each receiver accepted. Every
 driver goes through it: the in-memory loop of `abs-sim simulate`
-(tools/closedloop.py, one link for both directions), the ECU process
+(tools/harness/closedloop.py, one link for both directions), the ECU process
 (ecu/__main__.py, through `EcuPort`) and the plant process
 (plant/__main__.py), one link each in its receiving direction. Each sender
 has its own seeded random stream, so the same seed gives the same draws in
@@ -22,7 +22,7 @@ from typing import TYPE_CHECKING
 
 from dbc.codec import Codec
 from dbc.rx import count_accepted
-from tools.faults import DEFAULT_BITRATE, THIRD_NODE_KINDS, FaultInjector, ThirdNode, bus_faults
+from tools.harness.faults import DEFAULT_BITRATE, THIRD_NODE_KINDS, FaultInjector, ThirdNode, bus_faults
 
 if TYPE_CHECKING:  # names only: the plant process does not load the ECU's code, nor the ECU's the plant's
     from ecu.node import EcuNode

@@ -16,9 +16,9 @@ import numpy as np
 
 from ecu.calibration import DEFAULT_CALIBRATION
 from plant.scenario import load_scenario
-from tools.closedloop import RunConfig, run
-from tools.faults import parse_fault
-from tools.kpi import trace_kpis
+from tools.harness.closedloop import RunConfig, run
+from tools.harness.faults import parse_fault
+from tools.analysis.kpi import trace_kpis
 
 #: ECU_DIAG.SensorFault by code (dbc/abs.dbc's value table)
 SENSOR_FAULT_NAMES = {0: "-", 1: "WHEEL_SENSOR_FRONT", 2: "WHEEL_SENSOR_REAR", 3: "WHEEL_SENSORS_BOTH",
@@ -86,8 +86,8 @@ def process_row(fault: str, scenario: str = "paper", seed: int = 1, label: str |
     import tempfile
     from pathlib import Path
 
-    from tools.closedloop import trace_from_rows
-    from tools.launcher import LaunchError, SystemConfig, fault_meta, run_system
+    from tools.harness.closedloop import trace_from_rows
+    from tools.harness.launcher import LaunchError, SystemConfig, fault_meta, run_system
 
     f = parse_fault(fault)
     label = label or fault
@@ -174,6 +174,6 @@ def markdown(result: dict) -> str:
 
 def text(result: dict) -> str:
     """The campaign as an aligned text table (rich; plain when not on a terminal)."""
-    from tools.tables import render, table
+    from tools.analysis.tables import render, table
 
     return render(table(COLUMNS, [_cells(r) for r in result["rows"]], right=(1, 2, 3, 4, 5)))

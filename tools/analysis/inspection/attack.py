@@ -14,7 +14,7 @@ from dbc.codec import data_id
 
 def attack_signs(frames, db) -> tuple[dict, list[str]]:
     """({"twin_counter_frames": {msg: n}, "valve_cmd_other_period": n}, warnings) of a log's
-    frames (tools/inspection/reading.py Frame, in log order)."""
+    frames (tools/analysis/inspection/reading.py Frame, in log order)."""
     by_id = {m.frame_id: m for m in db.messages}
     last: dict[int, bytes] = {}
     twins: dict[str, int] = {}

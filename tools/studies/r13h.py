@@ -39,8 +39,8 @@ import numpy as np
 from plant.model import Plant, PlantInputs
 from plant.params import GRAVITY, VehicleParams
 from plant.scenario import Scenario, parse_scenario
-from tools.closedloop import BOUNDS, CONTROLLERS, ECUS, RunConfig, Trace, run
-from tools.kpi import LOCK_SLIP, pressure_cycle_rate
+from tools.harness.closedloop import BOUNDS, CONTROLLERS, ECUS, RunConfig, Trace, run
+from tools.analysis.kpi import LOCK_SLIP, pressure_cycle_rate
 
 KMH = 1.0 / 3.6  # m/s per km/h
 #: How far each number was checked against a text (read / not re-read): docs/REGULATION.md.
@@ -71,7 +71,7 @@ V_MAX_KMH = 150.0
 HIGH_TO_LOW = ((120.0, 100.0), (60.0, 40.0))  # (initial, passage) km/h
 LOW_TO_HIGH = (70.0, 50.0)  # 5.3.3: passage at about 50 km/h (not re-read)
 #: Wheel lock (para. 5.3, not re-read: brief locking allowed, none counted below 15 km/h):
-#: slip >= 0.95 (tools/kpi.py) for longer than LOCK_BRIEF_S above LOCK_MIN_KMH; the duration is ours.
+#: slip >= 0.95 (tools/analysis/kpi.py) for longer than LOCK_BRIEF_S above LOCK_MIN_KMH; the duration is ours.
 LOCK_MIN_KMH = 15.0
 LOCK_BRIEF_S = 0.1
 #: 5.3.3: "within a reasonable time" has no number in the text; ours: 1 s to reach
@@ -84,7 +84,7 @@ ENERGY_MIN_S = 15.0
 ENERGY_VMAX_CAP_KMH = 160.0
 #: Full cycling (EU 2015/68 Annex XI point 1, read): the ABS repeatedly modulates the brake force,
 #: a stop where it modulates only once does not count. Reported per wheel as pressure cycles
-#: (tools/kpi.py) in the z_AL window; FULL_CYCLING_MIN cycles on every wheel count as full cycling.
+#: (tools/analysis/kpi.py) in the z_AL window; FULL_CYCLING_MIN cycles on every wheel count as full cycling.
 FULL_CYCLING_MIN = 2
 #: k steps: line pressure as a fraction of the full supply (PlantInputs.brake_demand).
 K_BISECTIONS = 7
@@ -500,7 +500,7 @@ def energy_time(v_max_kmh: float) -> float:
 
 
 def cycles_in_window(trace: Trace, hi_kmh: float, lo_kmh: float) -> list[int]:
-    """Pressure cycles per wheel (tools/kpi.py) while ACTIVE and the speed falls from hi to lo."""
+    """Pressure cycles per wheel (tools/analysis/kpi.py) while ACTIVE and the speed falls from hi to lo."""
     window = ((trace.mode == 1) & (trace.v <= hi_kmh * KMH) & (trace.v >= lo_kmh * KMH))
     dt = np.diff(trace.t, append=trace.t[-1])
     act_s = float(np.sum(dt[window]))
@@ -530,7 +530,7 @@ def energy_row(setup: Setup, surface: str, k_m_low: float) -> dict:
     row["abs_from_s"] = round(start, 3) if start is not None else None
     row["abs_active_s"] = round(_abs_active(tr), 3)
     # what the return pump would have to carry: dump-valve open time summed over both
-    # wheels, and pressure cycles per wheel (tools/kpi.py), over the application time t
+    # wheels, and pressure cycles per wheel (tools/analysis/kpi.py), over the application time t
     row["dump_open_wheel_s"] = round(float(np.nansum(tr.duty_dump[within]) * setup.cal.period), 3)
     active = (tr.mode == 1) & within
     rates = pressure_cycle_rate(tr.t, tr.pressure, active)

@@ -19,7 +19,7 @@ Beside Fig. 7, for a control engineer (not in the paper):
   fig7l_onboard_slip.png     --reference onboard: the ECU's estimated optimal slip and its y_m
                              against the true optimum of the plant (issue 12 item 4)
 
-Every function takes a tools.closedloop.Trace (simulate, run, or inspect_log.trace) and a
+Every function takes a tools.harness.closedloop.Trace (simulate, run, or inspect_log.trace) and a
 path; plot_adaptation_comparison and plot_distance_comparison take {label: Trace}, for
 ablations. In the time plots the ECU's modes are marked: FAILSAFE red, STANDBY (ABS off,
 the low-speed cut-off) grey hatched. Matplotlib runs on the non-interactive Agg backend;

@@ -5,7 +5,7 @@ Two parts, both seeded (random.Random), so a run is reproducible:
 * `FaultInjector.transfer(frames, sender, t, wire)` takes the frames one node
   (PLANT or ECU) puts on the bus in one period and returns what the other
   node receives after the faults. It sits in front of each receiver's
-  validation, applied in one place (tools/link.py, `BusLink`): in the
+  validation, applied in one place (tools/harness/link.py, `BusLink`): in the
   in-memory bus of `abs-sim simulate` and, in `abs-sim run`, inside the
   receiving process (plant/__main__.py, ecu/__main__.py), so both see the
   same frames for the same seed. Each sender has its own random stream: the

@@ -1,6 +1,6 @@
 """`abs-sim run`: the hub, the logger, the ECU and the plant as separate OS processes.
 
-On the embedded default it starts a python-can-remote hub (tools/hub.py)
+On the embedded default it starts a python-can-remote hub (tools/harness/hub.py)
 hosting a virtual bus on 127.0.0.1 and a free port; with --interface /
 --channel the nodes use that bus instead (e.g. socketcan vcan0) and no hub is
 started. Start order: the hub; then the logger, the ECU and the plant
@@ -12,10 +12,10 @@ outlives the run. The children run in their own process groups, so a
 terminal's Ctrl-C reaches only the launcher, which stops them in order
 (the plant first, the hub last). On Linux each child also asks the kernel
 for SIGTERM when the launcher dies (prctl PR_SET_PDEATHSIG), so even a
-SIGKILL of the launcher leaves no process behind. Bus faults (--fault, tools/faults.py) go to
+SIGKILL of the launcher leaves no process behind. Bus faults (--fault, tools/harness/faults.py) go to
 the ECU and the plant with the seed; kill:PROC@T is carried out here, by
 polling the plant's simulated time every 50 ms. The log's timestamps are the
-simulated time in lockstep (SystemConfig.log_time "sim", tools/logger.py
+simulated time in lockstep (SystemConfig.log_time "sim", tools/harness/logger.py
 SimClock: the stop as it happened, not as fast as the processes ran), the wall
 clock with log_time "wall" and in realtime mode (where both clocks agree).
 SecOC (dbc/secoc.py): one fresh key per run, handed to the ECU and the plant
@@ -72,7 +72,7 @@ class SystemConfig:
     announce: bool = False  # print the hub's address (for live viewers) to stderr
     extra_plant_args: list = field(default_factory=list)
     kills: tuple = ()  # (process name, simulated time s): SIGKILL it then (--fault kill:PROC@T)
-    faults: tuple = ()  # bus fault specs (tools/faults.py), given to the ECU and the plant
+    faults: tuple = ()  # bus fault specs (tools/harness/faults.py), given to the ECU and the plant
     seed: int = 0  # of the fault injectors
     hub_host: str = "127.0.0.1"  # the embedded hub's address: loopback unless asked otherwise
     ecu_settings: tuple = ()  # NAME=VALUE calibration overrides for the ECU (ecu/settings.py)
@@ -225,7 +225,7 @@ def _set_handlers(handlers: dict) -> dict:
 
 
 def fault_meta(result: dict) -> dict:
-    """The trace meta of `abs-sim simulate` with faults (tools/closedloop.py), from the
+    """The trace meta of `abs-sim simulate` with faults (tools/harness/closedloop.py), from the
     processes' reports; the ECU's entries are None when it left no report (killed)."""
     plant, ecu = result["plant"], result.get("ecu", {})
     meta = {"failsafe_entries": ecu.get("failsafe_entries"), "ecu_rejected_frames": ecu.get("rx_counts"),
@@ -311,7 +311,7 @@ def _run_system(cfg: SystemConfig, children: Children | None) -> dict:
     previous = _set_handlers({signal.SIGTERM: _interrupt, signal.SIGHUP: _interrupt})
     try:
         if cfg.interface is None and cfg.channel is None:
-            hub = children.start("hub", ["tools.hub", "--host", cfg.hub_host,
+            hub = children.start("hub", ["tools.harness.hub", "--host", cfg.hub_host,
                                          "--port", str(cfg.hub_port)],
                                  stdout=subprocess.PIPE, text=True)
             port = _hub_port(hub)
@@ -341,7 +341,7 @@ def _run_system(cfg: SystemConfig, children: Children | None) -> dict:
             cruise = load_scenario(cfg.scenario).cruise
             if cruise:
                 ecu_fault_args += ["--fault-origin", repr(cruise)]
-        logger = children.start("logger", ["tools.logger", *bus_args, *_log_time_args(cfg),
+        logger = children.start("logger", ["tools.harness.logger", *bus_args, *_log_time_args(cfg),
                                            "--log", cfg.log,
                                            "--stats", str(work / "logger.json"),
                                            "--ready", str(work / "logger.ready")])
@@ -400,7 +400,7 @@ def _run_system(cfg: SystemConfig, children: Children | None) -> dict:
             time.sleep(0.05)
         timed_out = "plant" not in killed and plant.returncode == REPLY_TIMEOUT_STATUS
         # status 1 with its trace written: the run ended, the ECU's commands never arrived (no
-        # ECU, or a wrong key); the report says so (tools/report.py health) and exits 1
+        # ECU, or a wrong key); the report says so (tools/analysis/report.py health) and exits 1
         answered_nothing = plant.returncode == 1 and (work / "plant.json").exists()
         if "plant" not in killed and plant.returncode != 0 and not (answered_nothing or timed_out):
             raise LaunchError(f"plant exited with status {plant.returncode}")

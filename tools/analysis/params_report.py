@@ -97,7 +97,7 @@ def markdown() -> str:
 
 def text() -> str:
     """The report as aligned text tables (rich; plain when not on a terminal)."""
-    from tools.tables import render, table
+    from tools.analysis.tables import render, table
 
     lines, tables = _tables(report())
     (s_head, s_rows), (t_head, t_rows), (e_head, e_rows) = tables

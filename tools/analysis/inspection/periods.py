@@ -18,7 +18,7 @@ import numpy as np
 from dbc.rx import TIMEOUT_PERIODS
 from ecu.firmware.mode import STANDBY
 from plant.model import STOP_SPEED
-from tools.inspection.columns import ECU_COLUMNS, HELD, PLANT_COLUMNS
+from tools.analysis.inspection.columns import ECU_COLUMNS, HELD, PLANT_COLUMNS
 
 #: The last logged speed may be this far above STOP_SPEED for the stop to be inferred, m/s.
 STOP_MARGIN = 0.05

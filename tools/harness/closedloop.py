@@ -2,7 +2,7 @@
 
 This is the engine behind `abs-sim simulate`: the plant node and the ECU
 node (plant/node.py, ecu/node.py) with their frames passed in memory through
-one BusLink (tools/link.py: the third node and the fault injector, as in the
+one BusLink (tools/harness/link.py: the third node and the fault injector, as in the
 two processes of `abs-sim run`), each period by the nodes' period functions
 (`run_period`). The plant is stepped one PWM period (= ECU period) at a
 time; the controller sees the plant's outputs at the start of the period and
@@ -23,8 +23,8 @@ from ecu.node import EcuNode
 from plant.model import PlantInputs
 from plant.node import ROW_FIELDS, PlantNode
 from plant.scenario import Scenario
-from tools.faults import DEFAULT_BITRATE, sensor_faults
-from tools.link import BusLink
+from tools.harness.faults import DEFAULT_BITRATE, sensor_faults
+from tools.harness.link import BusLink
 
 CONTROLLERS = ("odafnc", "bang-bang", "no-abs", "ideal", "ideal-actuator", "threshold")
 #: The bounds: the plant alone, no ECU (plant/node.py).
@@ -49,7 +49,7 @@ class RunConfig:
     # the controller until each wheel's slip first reaches the reference, then ideal tracking
     # of that wheel (with the cut-off), as ideal-actuator after its full build
     track_on_reach: bool = False
-    faults: tuple = ()  # tools.faults.Fault, applied on the in-memory bus (tools/link.py)
+    faults: tuple = ()  # tools.harness.faults.Fault, applied on the in-memory bus (tools/harness/link.py)
     seed: int = 0  # of the fault injector
     bitrate: int = DEFAULT_BITRATE  # bit/s, the bus capacity of the flood model
     # SecOC on the control path (dbc/secoc.py): a fresh key per run, in memory only, unless

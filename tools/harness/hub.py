@@ -1,13 +1,13 @@
 """The embedded bus: a python-can-remote server hosting a `virtual` bus, on loopback.
 
-    python -m tools.hub [--host 127.0.0.1] [--port 0] [--channel abs]
+    python -m tools.harness.hub [--host 127.0.0.1] [--port 0] [--channel abs]
 
 prints "PORT <n>" on stdout once it listens, then serves until SIGTERM (or
 Ctrl-C). On the way out it closes every websocket client with a close frame
 (status 1001, going away) and waits up to CLOSE_TIMEOUT for the clients'
 answers, so a client sees the hub end, not a connection that broke
 (python-can-remote's client raises WebsocketClosed with that status from
-recv; tools/logger.py ends on it with one line).
+recv; tools/harness/logger.py ends on it with one line).
 It binds 127.0.0.1 unless --host says otherwise (docs/ARCHITECTURE.md warns
 against other addresses: the hub has no authentication).
 
@@ -43,7 +43,7 @@ import threading
 import time
 from urllib.parse import unquote, urlsplit
 
-from tools.proc import OneLineParser, exit_now
+from tools.harness.proc import OneLineParser, exit_now
 
 DEFAULT_HOST = "127.0.0.1"
 GOING_AWAY = 1001  # RFC 6455 close status: the server is going down
@@ -417,7 +417,7 @@ def close_clients(server, reason: str = "hub stopped", timeout: float = CLOSE_TI
 
 
 def main(argv=None) -> int:
-    p = OneLineParser(prog="python -m tools.hub", description=__doc__.splitlines()[0])
+    p = OneLineParser(prog="python -m tools.harness.hub", description=__doc__.splitlines()[0])
     p.add_argument("--host", default=DEFAULT_HOST,
                    help="address to bind (default 127.0.0.1; others need a trusted network)")
     p.add_argument("--port", type=int, default=0, help="TCP port (default 0: a free one, printed)")
@@ -463,4 +463,4 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    exit_now(main())  # tools/proc.py: no interpreter teardown after the report
+    exit_now(main())  # tools/harness/proc.py: no interpreter teardown after the report

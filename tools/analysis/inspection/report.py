@@ -1,5 +1,5 @@
 """The report of `abs-sim inspect`: the text tables (rich; plain when not on a terminal), the
-CSV of the per-period signals, the figures, and the logged run as a Trace for tools.plots."""
+CSV of the per-period signals, the figures, and the logged run as a Trace for tools.analysis.plots."""
 from __future__ import annotations
 
 import csv
@@ -7,17 +7,17 @@ import math
 from pathlib import Path
 
 from dbc.rx import TIMEOUT_PERIODS
-from tools.inspection.analysis import Inspection
-from tools.inspection.columns import CSV_COLUMNS
+from tools.analysis.inspection.analysis import Inspection
+from tools.analysis.inspection.columns import CSV_COLUMNS
 
 
 def trace(ins: Inspection):
-    """A tools.closedloop.Trace of the logged run (for tools.plots), or None without KPIs.
+    """A tools.harness.closedloop.Trace of the logged run (for tools.analysis.plots), or None without KPIs.
 
     From the log frames: duty_build / duty_dump from VALVE_CMD (held; build open, dump closed
     before the first), theta_norm and observer_error from ECU_CTRL_* (held; NaN before the
     first and in a log without them, e.g. `ideal`); theta_initial / theta_final are None."""
-    from tools.closedloop import Trace
+    from tools.harness.closedloop import Trace
 
     a = ins.meta.get("arrays")
     if a is None:
@@ -38,7 +38,7 @@ def write_plots(ins: Inspection, out_dir) -> list[Path]:
     """Fig. 6 (reference), Fig. 7 (a)-(d) and the figures beside it that the log has data
     for (pressure and valves, the start zoom, ||theta|| and the observer error when the log
     has ECU_CTRL_*; no rule table: theta is not on the bus) into out_dir."""
-    from tools import plots
+    from tools.analysis import plots
 
     tr = trace(ins)
     if tr is None:
@@ -113,8 +113,8 @@ def _message_rows(r: dict) -> list[tuple]:
 
 def text(ins: Inspection) -> str:
     """The per-message table, the KPI table and the ECU's diagnostics (aligned by rich)."""
-    from tools.report import kpi_rows
-    from tools.tables import render, table
+    from tools.analysis.report import kpi_rows
+    from tools.analysis.tables import render, table
 
     r = ins.report
     lg = r["log"]

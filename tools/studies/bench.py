@@ -8,9 +8,9 @@ falls on both alike).
 
 realtime_factor.in_process: `abs-sim simulate --scenario paper` (the fixed ECU, SecOC on)
 as it runs in a fresh process: its simulated time over the wall time of the run itself
-(tools/closedloop.run: node set-up, the firmware's tables, the DBC, the closed loop), the
+(tools/harness/closedloop.run: node set-up, the firmware's tables, the DBC, the closed loop), the
 imports excluded, each run in its own child process so no cache of an earlier run helps:
-    python -m tools.bench --realtime paper   (one run, one JSON line)
+    python -m tools.studies.bench --realtime paper   (one run, one JSON line)
 """
 from __future__ import annotations
 
@@ -118,7 +118,7 @@ def summary(times: list[float]) -> dict:
     return {"median": statistics.median(times), "p99": _percentile(times, 0.99)}
 
 
-#: Modules tools.closedloop.run imports on first use (the firmware behind ecu/node.py
+#: Modules tools.harness.closedloop.run imports on first use (the firmware behind ecu/node.py
 #: make_controller, the float reference's rule grid for theta_meta, the settings): imported
 #: before the clock starts, as "imports excluded" says (this module imports most of them
 #: anyway; `imported_in_run` shows any the run still imports, tests/test_bench.py).
@@ -129,17 +129,18 @@ RUN_IMPORTS = ("dbc.scaling", "ecu.settings", "ecu.firmware.calibration_q",
 
 def realtime_once(scenario_name: str = "paper") -> dict:
     """One `simulate` run in this process (modules imported first, not timed): simulated s,
-    wall s of tools.closedloop.run and their ratio; `imported_in_run`: the modules still
+    wall s of tools.harness.closedloop.run and their ratio; `imported_in_run`: the modules still
     imported inside the timed run (none expected)."""
     import importlib
 
-    from tools.cli.common import calibration, scenario
-    from tools.closedloop import RunConfig, run
+    from ecu.calibration import DEFAULT_CALIBRATION
+    from plant.scenario import load_scenario
+    from tools.harness.closedloop import RunConfig, run
 
     for name in RUN_IMPORTS:
         importlib.import_module(name)
-    cfg = RunConfig(scenario(scenario_name), "odafnc", "table", "fixed",
-                    calibration=calibration(None))  # what `abs-sim simulate` runs by default
+    cfg = RunConfig(load_scenario(scenario_name), "odafnc", "table", "fixed",
+                    calibration=DEFAULT_CALIBRATION)  # what `abs-sim simulate` runs by default
     before = set(sys.modules)
     t0 = time.perf_counter()
     trace = run(cfg)
@@ -154,10 +155,10 @@ _OURS = ("dbc", "ecu", "plant", "tools")
 
 def realtime_factor(scenario_name: str = "paper", runs: int = 3) -> dict:
     """realtime_factor of `abs-sim bench --json`: the median of `runs` runs, each in a fresh
-    child process (python -m tools.bench --realtime), and every run's figures."""
+    child process (python -m tools.studies.bench --realtime), and every run's figures."""
     rows = []
     for _ in range(runs):
-        out = subprocess.run([sys.executable, "-m", "tools.bench", "--realtime", scenario_name],
+        out = subprocess.run([sys.executable, "-m", "tools.studies.bench", "--realtime", scenario_name],
                              capture_output=True, text=True, check=True).stdout
         rows.append(json.loads(out.strip().splitlines()[-1]))
     return {"in_process": statistics.median(r["factor"] for r in rows), "scenario": scenario_name,
@@ -227,10 +228,12 @@ def profile(what: str, top: int = 20) -> str:
             fw.step(k, w, v, r, d, ok)
         pr.disable()
     else:
-        from tools.cli.common import calibration, scenario
-        from tools.closedloop import RunConfig, run
+        from ecu.calibration import DEFAULT_CALIBRATION
+        from plant.scenario import load_scenario
+        from tools.harness.closedloop import RunConfig, run
 
-        cfg = RunConfig(scenario("paper"), "odafnc", "table", "fixed", calibration=calibration(None))
+        cfg = RunConfig(load_scenario("paper"), "odafnc", "table", "fixed",
+                        calibration=DEFAULT_CALIBRATION)
         pr.enable()
         run(cfg)
         pr.disable()
@@ -240,11 +243,11 @@ def profile(what: str, top: int = 20) -> str:
 
 
 def main(argv=None) -> int:
-    """python -m tools.bench --realtime SCENARIO (one in-process run, one JSON line) or
+    """python -m tools.studies.bench --realtime SCENARIO (one in-process run, one JSON line) or
     --profile step|simulate (cProfile's top entries)."""
     import argparse
 
-    p = argparse.ArgumentParser(prog="python -m tools.bench")
+    p = argparse.ArgumentParser(prog="python -m tools.studies.bench")
     g = p.add_mutually_exclusive_group(required=True)
     g.add_argument("--realtime", metavar="SCENARIO",
                    help="time one `simulate` run of SCENARIO in this process")

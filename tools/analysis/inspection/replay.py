@@ -20,8 +20,8 @@ from dataclasses import dataclass, field
 from dbc.codec import data_id
 from dbc.rx import (ACCEPTED, COUNTER_WINDOW, CRC, DLC, LOST, REPEATED, SUSPECT, WRONGSEQUENCE,
                     RxValidator)
-from tools.inspection.columns import NO_MODE, PLANT_COLUMNS
-from tools.inspection.reading import LogData, _reason
+from tools.analysis.inspection.columns import NO_MODE, PLANT_COLUMNS
+from tools.analysis.inspection.reading import LogData, _reason
 
 #: The receiving node of the log's validators: every message of the database.
 LISTENER = "LOG"

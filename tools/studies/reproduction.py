@@ -27,8 +27,8 @@ from __future__ import annotations
 from dataclasses import replace
 
 from plant.scenario import Scenario
-from tools.closedloop import RunConfig, Trace, run
-from tools.kpi import trace_kpis
+from tools.harness.closedloop import RunConfig, Trace, run
+from tools.analysis.kpi import trace_kpis
 
 #: The parts of the gap, in the order they telescope from ideal(optimizer) to ODAFNC(table).
 PARTS = ("actuator_m", "reference_table_vs_optimizer_m", "cutoff_m", "initial_application_m",
@@ -154,7 +154,7 @@ def text(reports: list[dict]) -> str:
     on a terminal) and the gap to the limit (`abs-sim reproduce`)."""
     from rich.padding import Padding
 
-    from tools.tables import render, table
+    from tools.analysis.tables import render, table
 
     items = []
     for r in reports:
@@ -211,17 +211,17 @@ def ablation_rows(scenario: Scenario | None = None, ecu: str = "fixed",
                   ecus=ABLATION_ECUS, cars=ABLATION_CARS) -> list[dict]:
     """The adaptation ablation: every ECU variant on every car (default: `paper`, firmware).
 
-    bound_m is `ideal-actuator` (optimizer reference) where tools/closedloop.py has it, else
+    bound_m is `ideal-actuator` (optimizer reference) where tools/harness/closedloop.py has it, else
     `ideal`; theta_max_over_table is max ||theta(t)|| over the run divided by the norm of
     the nominal rule table (None when the trace has no theta_norm).
-    Rerun: `python -c "from tools.reproduction import ablation_rows, ablation_markdown;
+    Rerun: `python -c "from tools.studies.reproduction import ablation_rows, ablation_markdown;
     print(ablation_markdown(ablation_rows()))"`."""
     import numpy as np  # local, like the imports below: this block stays apart from the rest
 
     from ecu.floatref.controller import nominal_table
     from ecu.floatref.fuzzy_basis import FuzzyBasis
     from plant.scenario import load_scenario
-    from tools.closedloop import CONTROLLERS
+    from tools.harness.closedloop import CONTROLLERS
 
     scenario = scenario or load_scenario("paper")
     base = RunConfig(scenario).calibration
@@ -276,9 +276,9 @@ def onboard_rows(scenarios, ecu: str = "fixed", cal=None) -> list[dict]:
     """Per scenario: the ODAFNC's stopping distance with the onboard optimal-slip estimator,
     the table and the optimizer reference, the actuator bound (ideal-actuator + optimizer),
     each one's ratio to the bound, wheel lock above the cut-off, and the estimator's
-    relative RMS error against the true optimum (tools/report.py onboard_error).
+    relative RMS error against the true optimum (tools/analysis/report.py onboard_error).
     `abs-sim reproduce --onboard --markdown` prints them (docs/REPRODUCTION.md)."""
-    from tools.report import onboard_error
+    from tools.analysis.report import onboard_error
 
     rows = []
     for sc in scenarios:

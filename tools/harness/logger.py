@@ -1,4 +1,4 @@
-"""`python -m tools.logger`: writes every frame on the bus with python-can's writers.
+"""`python -m tools.harness.logger`: writes every frame on the bus with python-can's writers.
 
 The format follows the suffix (python-can's can.Logger): .log candump
 (default), .asc, .blf, ...; CAN FD frames (the secured control frames) as
@@ -29,8 +29,8 @@ from dbc import e2e
 from dbc.bus import BusError, can_id, close_bus, open_bus
 from dbc.codec import data_id, load
 from dbc.frames import MAX_DLC, wire_bits
-from tools.faults import DEFAULT_BITRATE
-from tools.proc import (OneLineParser, add_bus_arguments, exit_now, positive_number, stop_flag,
+from tools.harness.faults import DEFAULT_BITRATE
+from tools.harness.proc import (OneLineParser, add_bus_arguments, exit_now, positive_number, stop_flag,
                         write_report)
 
 PERIOD_MESSAGE = "WHEEL_SPEEDS"  # the plant's last frame of a period; its cycle time is the period
@@ -123,7 +123,7 @@ def _clean_close(exc: BaseException) -> int | None:
 
 
 def main(argv=None) -> int:
-    p = OneLineParser(prog="python -m tools.logger", description=__doc__.splitlines()[0])
+    p = OneLineParser(prog="python -m tools.harness.logger", description=__doc__.splitlines()[0])
     add_bus_arguments(p)
     p.add_argument("--log", default="run.log", help="output file; format by suffix")
     p.add_argument("--stats", help="write the frames logged per can_id here (JSON) at the end")
@@ -200,4 +200,4 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    exit_now(main())  # tools/proc.py: no interpreter teardown after the report
+    exit_now(main())  # tools/harness/proc.py: no interpreter teardown after the report

@@ -3,7 +3,7 @@
 In four steps, one module each: `reading` (python-can's LogReader, damage as one
 line), `replay` (every frame through dbc/rx.py's RxValidator, per-message
 statistics, the ECU's modes), `periods` (the per-period arrays and the simulated
-time axis) with `kpis` (tools.kpi on those arrays, the scenario, controller and
+time axis) with `kpis` (tools.analysis.kpi on those arrays, the scenario, controller and
 reference the log shows), and `report` (text tables, CSV, figures); `analysis`
 composes them.
 
@@ -15,9 +15,9 @@ times, on the log timestamps and on the simulated time axis.
 """
 from __future__ import annotations
 
-from tools.inspection.analysis import Inspection, analyse
-from tools.inspection.reading import SUFFIXES, Frame, LogData, LogError, read_log
-from tools.inspection.report import text, trace, write_csv, write_plots
+from tools.analysis.inspection.analysis import Inspection, analyse
+from tools.analysis.inspection.reading import SUFFIXES, Frame, LogData, LogError, read_log
+from tools.analysis.inspection.report import text, trace, write_csv, write_plots
 
 __all__ = ["Inspection", "LogError", "LogData", "Frame", "SUFFIXES", "analyse", "inspect_log",
            "read_log", "text", "trace", "write_csv", "write_plots"]
@@ -31,7 +31,7 @@ def inspect_log(path, dbc_path=None, key: bytes | None = None) -> Inspection:
     if dbc_path is None:
         db = load()
     else:
-        from tools.timing import load_database
+        from tools.analysis.timing import load_database
 
         db = load_database(dbc_path)
     return analyse(read_log(path), db, key)

@@ -7,12 +7,12 @@ from dataclasses import dataclass
 from dbc import secoc as _secoc
 from dbc.codec import AUTHENTIC_BYTES, data_id, secured
 from ecu.firmware.mode import FAILSAFE
-from tools.inspection.attack import attack_signs
-from tools.inspection.columns import MODE_NAMES, fault_names
-from tools.inspection.kpis import kpis_of
-from tools.inspection.periods import message_stats, periods, sim_timeouts
-from tools.inspection.reading import LogData
-from tools.inspection.replay import replay
+from tools.analysis.inspection.attack import attack_signs
+from tools.analysis.inspection.columns import MODE_NAMES, fault_names
+from tools.analysis.inspection.kpis import kpis_of
+from tools.analysis.inspection.periods import message_stats, periods, sim_timeouts
+from tools.analysis.inspection.reading import LogData
+from tools.analysis.inspection.replay import replay
 
 
 @dataclass

@@ -1,0 +1,1 @@
+"""Analysis of runs and logs: KPIs, reports, inspection of CAN logs, CAN timing, plots, tables."""

@@ -1,0 +1,1 @@
+"""The runtime harness: bus links, faults, node processes, the closed loop, the hub, logger and launcher."""

@@ -1,0 +1,1 @@
+"""Studies built on runs: reproduction, R13-H, campaign, sweep and benchmarks."""

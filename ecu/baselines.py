@@ -11,10 +11,9 @@ threshold: a production-style rule-based ABS after the Bosch control cycle
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 from ecu.floatref import mode as modes
 from ecu.calibration import DEFAULT_CALIBRATION, OdafncCalibration
+from ecu.calibration.threshold import DEFAULT_THRESHOLD, ThresholdCalibration
 from ecu.floatref.controller import EcuInputs, EcuOutputs
 from ecu.floatref.slip import slips
 
@@ -72,35 +71,6 @@ DUMP_PULSED = 9  # low-friction cycle: +a not reached after the hold: dump in pu
 PHASE_NAMES = {BUILD_INITIAL: "build (initial)", HOLD_INITIAL: "hold (initial)", DUMP: "dump",
                HOLD_RECOVER: "hold (recover)", BUILD_ACCEL: "build (+A)", HOLD_ACCEL: "hold (+a)",
                STEP_BUILD: "stepped build", DUMP_PULSED: "pulsed dump"}
-G = 9.80665  # m/s^2 per g
-
-
-@dataclass(frozen=True)
-class ThresholdCalibration:
-    """Thresholds and timings of the threshold ABS, one table (docs/ASSUMPTIONS.md).
-
-    The structure (which threshold switches which phase) is the Bosch control
-    cycle; the handbook gives no numbers, so every value here was chosen by the
-    written reason beside it and tuned on the `paper` scenario only."""
-
-    # wheel circumferential acceleration R d(omega)/dt thresholds, m/s^2
-    minus_a: float = -3.0 * G  # -a: well beyond the vehicle's ~1 g and the slip build-up
-    plus_a: float = 0.8 * G  # +a: the wheel clearly re-accelerates
-    plus_A: float = 1.2 * G  # +A: "relatively high": a strong re-acceleration (high mu)
-    # slip switching threshold lambda_1 (slip from the vehicle speed received), -
-    lambda_1: float = 0.25
-    # phase 4: hold length after the dump before the low-mu decision, ECU periods
-    hold_recover_periods: int = 4
-    # phase 7: one build pulse of this duty every `rebuild_interval` periods (hold between):
-    # the re-build is 5 to 10 times slower than the initial application (Bosch)
-    rebuild_duty: float = 0.2  # fraction of a period
-    rebuild_interval: int = 1  # ECU periods
-    # low-mu cycle: one dump pulse of this duty every `dump_pulse_interval` periods
-    dump_pulse_duty: float = 1.0  # fraction of a period
-    dump_pulse_interval: int = 3  # ECU periods
-
-
-DEFAULT_THRESHOLD = ThresholdCalibration()
 
 
 class ThresholdAbs:

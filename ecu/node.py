@@ -121,10 +121,9 @@ class _FixedAdapter:
     """The firmware: its record goes to the frames as it is."""
 
     def __init__(self, cal, onboard: bool = False) -> None:
-        from ecu.firmware.calibration_q import derive, derive_peak
+        from ecu.calibration.refspeed import from_odafnc
+        from ecu.firmware.calibration_q import derive, derive_peak, derive_refspeed
         from ecu.firmware.controller import FixedOdafnc
-
-        from ecu.refspeed_calibration import derive as derive_refspeed, from_odafnc
 
         self.fw = FixedOdafnc(derive(cal), derive_refspeed(from_odafnc(cal)),
                               peak=derive_peak(cal) if onboard else None)
@@ -150,7 +149,7 @@ class FloatRefSpeedRaw:
 
     def __init__(self, cal) -> None:
         from ecu.floatref.refspeed import FloatRefSpeed
-        from ecu.refspeed_calibration import from_odafnc
+        from ecu.calibration.refspeed import from_odafnc
 
         self.est = FloatRefSpeed(from_odafnc(cal), cal.channels)
         wheel = message_signals("WHEEL_SPEEDS")

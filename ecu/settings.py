@@ -1,95 +1,34 @@
 """ECU calibration values by name: `--ecu-set NAME=VALUE` (docs/ASSUMPTIONS.md, "ECU settings").
 
-NAME is a field of OdafncCalibration (ecu/calibration.py), VALUE in
-that field's SI unit; bools are true/false/1/0. `SETTINGS` is the table of
-units, descriptions and allowed ranges, keyed by field name. A field without
-an entry still works (its type comes from its default; the value must be a
-finite number); tests/test_settings.py asks every field to have an entry.
-Fields that cannot be changed safely from the command line are in `FIXED`
-with the reason. No I/O here: this module is ECU code.
+NAME is a field of OdafncCalibration (ecu/calibration/odafnc.py), VALUE in
+that field's SI unit; bools are true/false/1/0. Units, descriptions and
+ranges are the calibration table's rows (ecu/calibration/table.py): `SETTINGS`
+holds the settable ones, `FIXED` the others with the reason, both read from
+the table, nothing typed here. After the values are applied the firmware's
+integers are derived once (ecu/firmware/calibration_q.py `derive`, cached per
+calibration) and checked to fit; the ECU built from the same calibration gets
+that record. No I/O here: this module is ECU code.
 """
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, fields, replace
+from dataclasses import replace
 
-from ecu.numbers import decimal, names_infinity, whole
-from ecu.firmware.calibration_q import THETA_Q, derive, one_period_move_q8
 from ecu.calibration import OdafncCalibration
+from ecu.calibration.table import Param, table
+from ecu.firmware.calibration_q import THETA_Q, FixedCalibration, derive, one_period_move_q8
+from ecu.numbers import decimal, names_infinity, whole
 
 #: The firmware's overflow analysis (ecu/firmware/adaptation.py) needs these of derive().
 ADAPT_GAIN_LIMIT = 1 << 31  # the integer gain (Q8 per Q30 x 2^(shift - 30)): T gamma / b1 < 2^23 bar/s
 M0_LIMIT = 1 << 27  # m0, Q8 bar/s: |theta_i| <= m0 keeps theta^T theta and theta^T varphi in int64
 NORM2_LIMIT = float(1 << 63)  # ||theta||^2 (Q16) after one period of (36): int64
 
-
-@dataclass(frozen=True)
-class Setting:
-    """Unit, meaning and allowed range of one calibration value (bounds inclusive unless open)."""
-
-    unit: str
-    description: str
-    low: float | None = None
-    high: float | None = None
-    low_open: bool = False  # the value must be strictly above `low`
-
-
-_POS = {"low": 0.0, "low_open": True}  # strictly positive
-_NONNEG = {"low": 0.0}
-
-#: Every settable calibration value: unit, description, range.
-SETTINGS: dict[str, Setting] = {
-    "omega_c": Setting("rad/s", "double pole of the tracking dynamics, K_c of (21)", high=1000.0, **_POS),
-    "omega_o": Setting("rad/s", "double pole of the observer (24), K_o", high=5000.0, **_POS),
-    "b1": Setting("1/s", "zero of L(s) = s + b1 of (34); needs b1 < 2 omega_o (SPR)", high=5000.0, **_POS),
-    "sets_per_input": Setting("1", "Gaussian sets per input of (28)-(29); rules = sets^2", 2, 15),
-    "e1_span": Setting("1 (slip)", "outer membership centres of e_hat_1 at +-e1_span", high=1.0, **_POS),
-    "e2_span": Setting("1/s", "outer membership centres of e_hat_2 at +-e2_span", high=1000.0, **_POS),
-    "g_nom_speed": Setting("m/s", "speed of the nominal g of (16) for theta(0), and of the speed "
-                           "scheduling", 1.0, 100.0),
-    "speed_scheduling": Setting("bool", "scale u by v / g_nom_speed (our addition, ASSUMPTIONS.md)"),
-    "gamma": Setting("(Pa/s)/(slip s)/s", "adaptation gain of the update law (36); 0 freezes theta",
-                     0.0, 1.0e18),
-    "m0_factor": Setting("1", "projection radius m0 of (37) as a multiple of ||nominal theta(0)||",
-                         high=1.0e6, **_POS),
-    "rho": Setting("Pa/s", "bound of the robust term (42)", 0.0, 1.0e9),
-    "alpha": Setting("1 (slip)", "boundary layer of the robust term (42)", high=1.0, **_POS),
-    "cutoff_speed": Setting("m/s", "ABS off (plain braking) below this vehicle speed", 0.0, 50.0),
-    "cutoff_hysteresis": Setting("m/s", "re-arm only above cutoff_speed + this", 0.0, 50.0),
-    "min_brake_demand": Setting("1", "brake demand (fraction of full) below which the ECU is in "
-                                "STANDBY", 0.0, 1.0),
-    "wheel_radius": Setting("m", "the ECU's nominal wheel radius (slip (1), g of (16))", 0.1, 1.0),
-    "wheel_inertia": Setting("kg m^2", "the ECU's nominal wheel inertia (g of (16))", high=100.0, **_POS),
-    "brake_gain": Setting("N m/Pa", "the ECU's nominal brake gain K_b (g of (16))", high=1.0e-2, **_POS),
-    "supply_pressure": Setting("Pa", "the ECU's nominal supply pressure at full demand (P_hat, "
-                               "valve map); must exceed reservoir_pressure", high=1.0e8, **_POS),
-    "reservoir_pressure": Setting("Pa", "the ECU's nominal reservoir pressure (P_hat, valve map)",
-                                  0.0, 1.0e8),
-    "build_gain": Setting("Pa^0.5/s", "the ECU's nominal build-valve gain of (11)", high=1.0e6, **_POS),
-    "dump_gain": Setting("Pa^0.5/s", "the ECU's nominal dump-valve gain of (11)", high=1.0e6, **_POS),
-    # valve map, valve dead times and adaptation (issue 9)
-    "valve_hold": Setting("bool", "valve map with a hold phase (true) or the paper's complementary "
-                          "map d_b + d_d = 1 (false)"),
-    "build_valve_delay": Setting("s", "the ECU's model of the build valve's dead time", 0.0, 0.1),
-    "dump_valve_delay": Setting("s", "the ECU's model of the dump valve's dead time", 0.0, 0.1),
-    "theta0_scale": Setting("1", "theta(0) = this x the nominal rule table (0: no prior knowledge); "
-                            "m0 stays derived from the nominal table", 0.0, 100.0),
-    "odd_ratio": Setting("1", "weight of the odd part of phi in the extended update law (36) "
-                         "(0: no odd term; default: derived, odd_ratio_zero_knowledge x "
-                         "(1 - theta0_scale), 0 for theta0_scale >= 1)", 0.0, 1.0e6),
-    "odd_ratio_zero_knowledge": Setting("1", "odd_ratio derived for theta0_scale = 0 when "
-                                        "odd_ratio is not set (linear down to 0 at "
-                                        "theta0_scale = 1; default 0)", 0.0, 1.0e6),
-    "table_ratio": Setting("1", "weight of the nominal table's direction in the extended update "
-                           "law (36): learns the rules' common gain (0: off)", 0.0, 1.0e5),
-}
+#: Every settable calibration value: its table row (unit, description, range, source).
+SETTINGS: dict[str, Param] = {p.name: p for p in table(OdafncCalibration) if p.fixed is None}
 
 #: Fields that are not settable, and why.
-FIXED: dict[str, str] = {
-    "period": "the ECU period is the PWM period and the DBC cycle time (5 ms, dbc/abs.dbc); the "
-              "plant runs on it too",
-    "channels": "the node and the DBC carry two wheels (the paper's half vehicle)",
-}
+FIXED: dict[str, str] = {p.name: p.fixed for p in table(OdafncCalibration) if p.fixed is not None}
 
 _TRUE, _FALSE = ("true", "1"), ("false", "0")
 
@@ -102,10 +41,10 @@ def _kind(cal: OdafncCalibration, name: str) -> type:
 
 def settable(cal: OdafncCalibration) -> list[str]:
     """The names `--ecu-set` accepts for this calibration, in field order."""
-    return [f.name for f in fields(cal) if f.name not in FIXED]
+    return [p.name for p in table(cal) if p.name not in FIXED]
 
 
-def parse_value(name: str, text: str, kind: type, setting: Setting | None):
+def parse_value(name: str, text: str, kind: type, setting: Param | None = None):
     """VALUE of NAME=VALUE as `kind`, range-checked; ValueError with one line otherwise."""
     t = text.strip().lower()
     if kind is bool:
@@ -131,8 +70,9 @@ def parse_value(name: str, text: str, kind: type, setting: Setting | None):
     return value
 
 
-def _check(cal: OdafncCalibration) -> None:
-    """Conditions between fields, after all settings are applied."""
+def validate(cal: OdafncCalibration) -> FixedCalibration:
+    """Conditions between fields and the firmware's integers, after all settings are applied:
+    the firmware's record derived once for `cal` (the ECU gets the same); ValueError, one line."""
     if cal.supply_pressure <= cal.reservoir_pressure:
         raise ValueError(f"supply_pressure ({cal.supply_pressure:g} Pa) must exceed "
                          f"reservoir_pressure ({cal.reservoir_pressure:g} Pa)")
@@ -161,6 +101,7 @@ def _check(cal: OdafncCalibration) -> None:
                          f"{move / THETA_Q * 1e5:.3g} Pa/s, and from theta's radius "
                          f"({radius / THETA_Q * 1e5:.3g} Pa/s) ||theta||^2 would leave int64 "
                          "(ecu/firmware/adaptation.py)")
+    return fc
 
 
 def apply_settings(cal: OdafncCalibration, specs) -> OdafncCalibration:
@@ -176,22 +117,19 @@ def apply_settings(cal: OdafncCalibration, specs) -> OdafncCalibration:
             raise ValueError(f"{name} cannot be set: {FIXED[name]}")
         if name not in names:
             raise ValueError(f"unknown ECU setting {name!r} (abs-sim params lists them)")
-        changes[name] = parse_value(name, text, _kind(cal, name), SETTINGS.get(name))
+        changes[name] = parse_value(name, text, _kind(cal, name), SETTINGS[name])
     new = replace(cal, **changes)
-    _check(new)
+    validate(new)  # derives the firmware's integers once; the ECU's construction reuses them
     return new
 
 
 def describe(cal: OdafncCalibration) -> dict:
-    """name -> {unit, default, type, description, min, max} of every settable value."""
+    """name -> {unit, default, type, description, min, min_exclusive, max, source} of every
+    settable value: its table row, with its value in `cal` as the default."""
     out = {}
-    for name in settable(cal):
-        s = SETTINGS.get(name)
-        out[name] = {
-            "unit": s.unit if s else "", "default": getattr(cal, name),
-            "type": _kind(cal, name).__name__,
-            "description": s.description if s else "(no table entry in ecu/settings.py)",
-            "min": s.low if s else None, "min_exclusive": bool(s and s.low_open),
-            "max": s.high if s else None,
-        }
+    for p in table(cal):
+        if p.fixed is None:
+            out[p.name] = {"unit": p.unit, "default": p.default, "type": _kind(cal, p.name).__name__,
+                           "description": p.description, "min": p.low,
+                           "min_exclusive": p.low_open, "max": p.high, "source": p.source}
     return out

@@ -191,13 +191,12 @@ def test_odd_part_is_the_antisymmetric_part_of_the_rule_grid():
     """phi_odd(mirror) = -phi_odd, a symmetric phi has no odd part, and the rule at index
     h-1-i has the centre -c_i (so the nominal table is odd and in that subspace)."""
     from ecu.floatref.adaptation import odd_part
-    from ecu.floatref.controller import nominal_table
     from ecu.floatref.fuzzy_basis import FuzzyBasis
 
     cal = DEFAULT_CALIBRATION
     basis = FuzzyBasis(cal.sets_per_input, cal.e1_span, cal.e2_span)
     np.testing.assert_allclose(basis.rule_centres[::-1], -basis.rule_centres, atol=1e-12)
-    table = nominal_table(basis, cal)
+    table = cal.nominal_table()
     np.testing.assert_allclose(odd_part(table), table, rtol=1e-12)
     phi = basis(np.array([0.013, -0.7]))
     np.testing.assert_allclose(odd_part(phi)[::-1], -odd_part(phi), atol=1e-15)

@@ -286,7 +286,8 @@ def test_odd_extension_is_allocation_free():
 # -- the reference-speed estimator (issue 12, ecu/firmware/refspeed.py), stepped as the node
 #    steps it just before the controller ---------------------------------------------------
 def _refspeed_peak(sets: int, steps: int) -> tuple[int, int]:
-    from ecu.refspeed_calibration import derive as derive_refspeed, from_odafnc
+    from ecu.calibration.refspeed import from_odafnc
+    from ecu.firmware.calibration_q import derive_refspeed
 
     cal = replace(DEFAULT_CALIBRATION, sets_per_input=sets)
     ctl = FixedOdafnc(derive(cal), derive_refspeed(from_odafnc(cal)))

@@ -14,7 +14,8 @@ from dbc import scaling
 from ecu.firmware import refspeed as fw
 from ecu.firmware.qformat import Q8
 from ecu.floatref.refspeed import FloatRefSpeed
-from ecu.refspeed_calibration import DEFAULT_REFSPEED, derive
+from ecu.calibration.refspeed import DEFAULT_REFSPEED
+from ecu.firmware.calibration_q import derive_refspeed as derive
 from plant.scenario import load_scenario
 from tools.harness.closedloop import RunConfig, run
 

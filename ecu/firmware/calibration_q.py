@@ -1,7 +1,10 @@
-"""Integer constants of the firmware ODAFNC, derived once from the float calibration.
+"""Integer constants of the firmware, derived once from the calibration tables.
 
-This module runs at init only and may use floats; the step modules use only
-the integers it produces. Formats (see each step module's symbol table):
+`derive` (the ODAFNC), `derive_peak` (the onboard optimal-slip estimator) and
+`derive_refspeed` (the reference-speed estimator) turn the SI tables of
+ecu/calibration/ into the integers of the step modules. This module runs at
+init only and may use floats; the step modules use only the integers it
+produces. Formats (see each step module's symbol table):
 
 | quantity              | format                  | storage |
 |-----------------------|-------------------------|---------|
@@ -19,18 +22,19 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 
 from dbc import scaling
-from ecu.calibration import DEFAULT_CALIBRATION, OdafncCalibration
-from ecu.floatref.fuzzy_basis import centres
+from ecu.calibration.odafnc import BAR, DEFAULT_CALIBRATION, SPEED_FLOOR, OdafncCalibration
+from ecu.calibration.refspeed import DEFAULT_REFSPEED, GRAVITY, RefSpeedCalibration
 from ecu.firmware.adaptation import TABLE_CLAMP  # the table term's clamp (one_period_move_q8)
 from ecu.firmware.fuzzy_basis import EXP_LUT_ENTRIES  # the step's table size
 from ecu.firmware.qformat import (BRAKE_DEMAND_SHIFT, DUTY_FULL, Q8, Q10, Q12_SHIFT, Q15, Q16,
                                   Q24_SHIFT, SCHED_SHIFT)
-from ecu.floatref.observer import discretise
-from ecu.floatref.slip import SPEED_FLOOR
+from ecu.floatref import peak_slip as ps  # the estimator's constants (the float twin's table)
+from ecu.floatref.observer import discretise  # the exact discretisation the integers round
 
 E2_Q = Q10  # e_hat_2 scale
 THETA_Q = Q8  # bar/s scale of theta, u, v and rates
@@ -39,7 +43,6 @@ OBS_SHIFT = Q24_SHIFT  # observer coefficients in Q24
 Z_FRAC_BITS = 13  # z = |x - c| / sigma in Q13
 CLAMP_SIGMAS = 64  # inputs clamped to 64 sigma beyond the outer centres (bounds z^2)
 SQRT_BITS = Q12_SHIFT  # square roots of pressures in Q12 sqrt(bar)
-BAR = 1.0e5
 
 
 @dataclass(frozen=True)
@@ -107,23 +110,29 @@ def _q(x: float, scale: float) -> int:
     return int(round(x * scale))
 
 
+def _read_only(a: np.ndarray) -> np.ndarray:
+    """`a`, no longer writable: a derived table is shared by every user of its calibration."""
+    a.setflags(write=False)
+    return a
+
+
+@lru_cache(maxsize=16)
 def derive(cal: OdafncCalibration = DEFAULT_CALIBRATION) -> FixedCalibration:
-    """The integer constants for a float calibration (init time, floats allowed)."""
+    """The integer constants for a float calibration (init time, floats allowed).
+
+    Computed once per calibration: the settings' validation (ecu/settings.py) and
+    the ECU's construction get the same record (its arrays are read-only)."""
     ad, bd = discretise(cal.k_c, cal.k_o, cal.period)
     scale = (Q15, E2_Q)
     obs_a = tuple(tuple(_q(ad[i, j] * scale[i] / scale[j], 1 << OBS_SHIFT) for j in (0, 1))
                   for i in (0, 1))
     obs_b = tuple(_q(bd[i] * scale[i] / Q15, 1 << OBS_SHIFT) for i in (0, 1))
-    c1 = centres(cal.sets_per_input, cal.e1_span)
-    c2 = centres(cal.sets_per_input, cal.e2_span)
+    c1, c2 = cal.centres()
     s1, s2 = c1[1] - c1[0], c2[1] - c2[0]
     r = np.arange(EXP_LUT_ENTRIES + 2) / 64.0
     lut = np.round(np.exp(-r) * Q15).astype(np.int64)
     lut[-2:] = 0
-    g_nom = cal.g_nominal(cal.g_nom_speed)
-    k2, k1 = cal.k_c
-    g1, g2 = np.meshgrid(c1, c2, indexing="ij")
-    table_f = (k2 * g1.ravel() + k1 * g2.ravel()) / g_nom  # Pa/s, as floatref.nominal_table
+    table_f = cal.nominal_table()  # Pa/s, the float twin's table
     theta0 = np.round(cal.theta0_scale * table_f / BAR * THETA_Q).astype(np.int64)
     m0 = _q(cal.m0_factor * float(np.linalg.norm(table_f)) / BAR, THETA_Q)  # from the table
     # d theta [bar/s] = period * gamma/b1 * e_tilde * psi  (phi = psi / b1)
@@ -153,8 +162,8 @@ def derive(cal: OdafncCalibration = DEFAULT_CALIBRATION) -> FixedCalibration:
         obs_b=obs_b,
         e1_limit=2 * Q15,
         e2_limit=2048 * E2_Q,
-        centres_1=np.round(c1 * Q15).astype(np.int64),
-        centres_2=np.round(c2 * E2_Q).astype(np.int64),
+        centres_1=_read_only(np.round(c1 * Q15).astype(np.int64)),
+        centres_2=_read_only(np.round(c2 * E2_Q).astype(np.int64)),
         inv_sigma_1=_q((1 << Z_FRAC_BITS) / (s1 * Q15), Q16),
         inv_sigma_2=_q((1 << Z_FRAC_BITS) / (s2 * E2_Q), Q16),
         clamp_1=(_q(c1[0] - CLAMP_SIGMAS * s1, Q15), _q(c1[-1] + CLAMP_SIGMAS * s1, Q15)),
@@ -167,9 +176,10 @@ def derive(cal: OdafncCalibration = DEFAULT_CALIBRATION) -> FixedCalibration:
         adapt_shift=adapt_shift,
         odd_gain=_q(odd_q8, 2 ** (adapt_shift - 30)),
         table_gain=_q(table_q8, 2 ** (adapt_shift - 30)),
-        table_q15=np.round(table_f / float(np.linalg.norm(table_f)) * Q15).astype(np.int64),
+        table_q15=_read_only(np.round(table_f / float(np.linalg.norm(table_f)) * Q15)
+                             .astype(np.int64)),
         m0=m0,
-        theta0=theta0,
+        theta0=_read_only(theta0),
         rho=_q(cal.rho / BAR, THETA_Q),
         rho_over_alpha=_q(cal.rho / BAR * THETA_Q / (cal.alpha * Q15), Q16),
         speed_scheduling=cal.speed_scheduling,
@@ -250,8 +260,6 @@ def one_period_move_q8(fc: FixedCalibration) -> float:
 
 def derive_peak(cal: OdafncCalibration = DEFAULT_CALIBRATION) -> PeakCalibration:
     """The estimator's integers for a calibration (init time, floats allowed)."""
-    from ecu.floatref import peak_slip as ps
-
     t = cal.period
     return PeakCalibration(
         channels=cal.channels,
@@ -288,4 +296,83 @@ def derive_peak(cal: OdafncCalibration = DEFAULT_CALIBRATION) -> PeakCalibration
         prior_s_q15=tuple(_q(s, Q15) for _, s in ps.PRIOR),
         box=1 << ps.BOX_SHIFT,
         box_shift=ps.BOX_SHIFT,
+    )
+
+
+@dataclass(frozen=True)
+class FixedRefSpeedCalibration:
+    """The integers of ecu/firmware/refspeed.py (formats in that module's table)."""
+
+    radius_q16: int  # R * 2^16: wheel raw (0.01 rad/s) x this = surface speed, raw 0.01 m/s in Q16
+    pitch_comp_q15: int  # 1 / (1 + pitch_gradient g) in Q15
+    accel_to_dv_q8: int  # accel raw (0.001 m/s^2) -> speed change per period, Q16 raw 0.01 m/s, x 2^8
+    max_decel_raw: int  # accel raw
+    max_rise_q16: int  # per period, Q16 raw 0.01 m/s
+    accel_filter_shift: int
+    coast_q8: int  # coast_decel, raw 0.001 m/s^2 in Q8
+    anchor_q16: int  # per period, Q16 raw 0.01 m/s
+    check_min_q16: int
+    keep_q15: int  # 1 - implausible_slip in Q15
+    dead_periods: int
+    max_step_q16: int
+    jump_memory_periods: int
+    noisy_up: int
+    noisy_limit: int
+    stuck_periods: int
+    probe_drift_q16: int  # probe_drift x T, Q16 raw 0.01 m/s
+    probe_rel_q15: int
+    probe_gap_periods: int
+    probe_min_q16: int
+    probe_remaining_q4: int  # v_q16 x 2^4 >= -accel_q8 x this: v >= probe_remaining |a_hat|
+    probe_min_periods: int
+    probe_quiet_periods: int
+    probe_margin_q16: int
+    probe_max_periods: int
+    bias_num: int  # the offset from a drift: bias_q8 = drift_q16 x bias_num // (N accel_to_dv_q8)
+    probe_tol_q15: int
+    bias_shift: int
+    bias_max_q8: int
+    roll_min_periods: int
+    roll_max_periods: int
+    roll_agree_q15: int  # roll_agree in Q15
+
+
+def derive_refspeed(rc: RefSpeedCalibration = DEFAULT_REFSPEED) -> FixedRefSpeedCalibration:
+    """The reference-speed estimator's integers for its float calibration (init time)."""
+    lsb_v = scaling.VEHICLE_SPEED_LSB  # m/s per raw
+    lsb_a = scaling.ACCEL_LSB  # m/s^2 per raw
+    q16 = Q16
+    return FixedRefSpeedCalibration(
+        radius_q16=round(rc.wheel_radius * q16 * scaling.WHEEL_SPEED_LSB / lsb_v),
+        pitch_comp_q15=round(Q15 / (1.0 + rc.pitch_gradient * GRAVITY)),
+        accel_to_dv_q8=round(lsb_a * rc.period / lsb_v * q16 * Q8),
+        max_decel_raw=round(rc.max_decel / lsb_a),
+        max_rise_q16=round(rc.max_rise * rc.period / lsb_v * q16),
+        accel_filter_shift=rc.accel_filter_shift,
+        coast_q8=round(rc.coast_decel / lsb_a * Q8),
+        anchor_q16=round(rc.anchor_rate * rc.period / lsb_v * q16),
+        check_min_q16=round(rc.check_min_speed / lsb_v * q16),
+        keep_q15=round((1.0 - rc.implausible_slip) * Q15),
+        dead_periods=round(rc.dead_time / rc.period),
+        max_step_q16=round(rc.max_wheel_step / lsb_v * q16),
+        jump_memory_periods=round(rc.jump_memory / rc.period),
+        noisy_up=rc.noisy_up,
+        noisy_limit=rc.noisy_limit,
+        stuck_periods=round(rc.stuck_time / rc.period),
+        probe_drift_q16=round(rc.probe_drift * rc.period / lsb_v * q16),
+        probe_rel_q15=round(rc.probe_rel * Q15),
+        probe_gap_periods=round(rc.probe_gap / rc.period),
+        probe_min_q16=round(rc.probe_min_speed / lsb_v * q16),
+        probe_remaining_q4=round(rc.probe_remaining * lsb_a / lsb_v * q16 / Q8 * 16),
+        probe_min_periods=round(rc.probe_min_len / rc.period),
+        probe_quiet_periods=round(rc.probe_quiet / rc.period),
+        probe_margin_q16=round(rc.probe_margin / lsb_v * q16),
+        probe_max_periods=round(rc.probe_max_len / rc.period),
+        bias_num=Q8 * Q8,
+        probe_tol_q15=round(rc.probe_tol * Q15),
+        bias_shift=rc.bias_shift,
+        bias_max_q8=round(rc.bias_max / lsb_a * Q8),
+        roll_min_periods=round(rc.roll_min / rc.period),
+        roll_max_periods=round(rc.roll_max / rc.period),
+        roll_agree_q15=round(rc.roll_agree * Q15),
     )

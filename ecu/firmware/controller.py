@@ -58,7 +58,7 @@ class FixedOdafnc:
 
     def __init__(self, fc, rc=None, peak=None) -> None:
         """init: every buffer, once. `rc`: the reference-speed estimator's integers
-        (ecu/refspeed_calibration.py derive); None: no estimator (speed_raw given).
+        (ecu/firmware/calibration_q.py derive_refspeed); None: no estimator (speed_raw given).
         `peak` (a calibration_q.PeakCalibration): y_m from the onboard optimal-slip
         estimator (peak_slip.py) instead of the received reference."""
         self.fc = fc

@@ -64,18 +64,6 @@ class EcuOutputs:
     p_hat: tuple[float, ...]  # Pa
 
 
-def nominal_table(basis: FuzzyBasis, cal: OdafncCalibration) -> np.ndarray:
-    """The nominal rule table u_i = (1/g_nom) K_c^T c_i of (21) at each rule centre (Pa/s)."""
-    k2, k1 = cal.k_c
-    g = cal.g_nominal(cal.g_nom_speed)
-    return (k2 * basis.rule_centres[:, 0] + k1 * basis.rule_centres[:, 1]) / g
-
-
-def initial_theta(basis: FuzzyBasis, cal: OdafncCalibration) -> np.ndarray:
-    """theta(0) (Remark 2): theta0_scale x the nominal rule table."""
-    return cal.theta0_scale * nominal_table(basis, cal)
-
-
 class FloatOdafnc:
     """The float64 ODAFNC for `cal.channels` wheels."""
 
@@ -88,8 +76,9 @@ class FloatOdafnc:
         # probe window; None: no probe
         self.refspeed = None
         self.basis = FuzzyBasis(cal.sets_per_input, cal.e1_span, cal.e2_span)
-        self.theta0 = initial_theta(self.basis, cal)
-        table = nominal_table(self.basis, cal)
+        # the nominal rule table of (21) and theta(0), from the calibration (the firmware's too)
+        self.theta0 = cal.initial_theta()
+        table = cal.nominal_table()
         self.m0 = cal.m0_factor * float(np.linalg.norm(table))
         self.table_dir = table / float(np.linalg.norm(table))  # t of the table-gain term
         self.odd_ratio = cal.effective_odd_ratio  # derived from theta0_scale unless set

@@ -21,10 +21,7 @@ import math
 
 import numpy as np
 
-
-def centres(sets: int, span: float) -> np.ndarray:
-    """Evenly spaced membership centres over [-span, span]."""
-    return np.linspace(-span, span, sets)
+from ecu.calibration.odafnc import membership_centres as centres  # the firmware's centres too
 
 
 class FuzzyBasis:

@@ -20,7 +20,7 @@ tested against it (tests/test_refspeed.py).
 """
 from __future__ import annotations
 
-from ecu.refspeed_calibration import DEFAULT_REFSPEED, GRAVITY, RefSpeedCalibration
+from ecu.calibration.refspeed import DEFAULT_REFSPEED, GRAVITY, RefSpeedCalibration
 
 FAULT_NONE, FAULT_WHEEL_FRONT, FAULT_WHEEL_REAR, FAULT_WHEELS_BOTH, FAULT_ACCEL = 0, 1, 2, 3, 4
 FAULT_WHEEL_LOCKED = 5  # a wheel stays locked while the ABS regulates it: not its sensor

@@ -14,7 +14,7 @@ stop; the firmware's floor (ecu/firmware/calibration_q.py) is the same value.
 """
 from __future__ import annotations
 
-SPEED_FLOOR = 0.05  # m/s: the denominator of (1) near a stop (docs/ASSUMPTIONS.md)
+from ecu.calibration.odafnc import SPEED_FLOOR  # m/s: the denominator of (1) near a stop
 
 
 def slip(wheel_speed: float, vehicle_speed: float, radius: float) -> float:

@@ -225,18 +225,17 @@ def theta_meta(cal: OdafncCalibration, initial, final) -> dict:
     lists of h = sets^2 values, None without an ODAFNC), and for the plots the rule grid
     (rule_centres_e1, rule_centres_e2: the centres of e_hat_1 (-) and e_hat_2 (1/s), rule
     i = i1 * sets + i2, ecu/floatref/fuzzy_basis.py) and theta_nominal, the nominal rule
-    table of (21) (initial_theta at theta0_scale 1), Pa/s."""
+    table of (21) (OdafncCalibration.initial_theta at theta0_scale 1), Pa/s."""
     if initial is None:
         return {"theta_initial": None, "theta_final": None}
     from dataclasses import replace
 
-    from ecu.floatref.controller import initial_theta
     from ecu.floatref.fuzzy_basis import FuzzyBasis
 
     if hasattr(cal, "theta0_scale"):  # the nominal table, whatever the start
         cal = replace(cal, theta0_scale=1.0)
     basis = FuzzyBasis(cal.sets_per_input, cal.e1_span, cal.e2_span)
     return {"theta_initial": initial, "theta_final": final,
-            "theta_nominal": [float(x) for x in initial_theta(basis, cal)],
+            "theta_nominal": [float(x) for x in cal.initial_theta()],
             "rule_centres_e1": [float(c) for c in basis.c1],
             "rule_centres_e2": [float(c) for c in basis.c2]}

@@ -124,7 +124,7 @@ def summary(times: list[float]) -> dict:
 #: anyway; `imported_in_run` shows any the run still imports, tests/test_bench.py).
 RUN_IMPORTS = ("dbc.scaling", "ecu.settings", "ecu.firmware.calibration_q",
                "ecu.firmware.controller", "ecu.floatref.controller", "ecu.floatref.fuzzy_basis",
-               "ecu.refspeed_calibration")
+               "ecu.calibration.refspeed")
 
 
 def realtime_once(scenario_name: str = "paper") -> dict:

@@ -218,15 +218,12 @@ def ablation_rows(scenario: Scenario | None = None, ecu: str = "fixed",
     print(ablation_markdown(ablation_rows()))"`."""
     import numpy as np  # local, like the imports below: this block stays apart from the rest
 
-    from ecu.floatref.controller import nominal_table
-    from ecu.floatref.fuzzy_basis import FuzzyBasis
     from plant.scenario import load_scenario
     from tools.harness.closedloop import CONTROLLERS
 
     scenario = scenario or load_scenario("paper")
     base = RunConfig(scenario).calibration
-    table = float(np.linalg.norm(nominal_table(
-        FuzzyBasis(base.sets_per_input, base.e1_span, base.e2_span), base)))
+    table = float(np.linalg.norm(base.nominal_table()))
     bound_kind = "ideal-actuator" if "ideal-actuator" in CONTROLLERS else "ideal"
     rows = []
     for car, brake, inertia in cars:

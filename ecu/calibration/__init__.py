@@ -1,0 +1,32 @@
+"""The ECU's calibration: one table per controller or block, every value with its row.
+
+| module      | table                 | used by                                              |
+|-------------|-----------------------|------------------------------------------------------|
+| table.py    | `Param`, `param()`    | the row type: name, unit, range, default, source     |
+| odafnc.py   | `OdafncCalibration`   | the ODAFNC (float twin as is, firmware via calibration_q), the ECU shell |
+| refspeed.py | `RefSpeedCalibration` | the reference-speed estimator every controller runs  |
+| threshold.py| `ThresholdCalibration`| the threshold ABS (ecu/baselines.py)                 |
+
+Nothing here imports the float twin (ecu/floatref/) or the firmware
+(ecu/firmware/): both import their calibration from here, and the firmware
+derives its integers from it at init (ecu/firmware/calibration_q.py).
+`--ecu-set` (ecu/settings.py), `abs-sim params` and the docs' tables read
+the rows through `table()`. `TABLES` lists every table by name.
+"""
+from __future__ import annotations
+
+from ecu.calibration.odafnc import BAR, DEFAULT_CALIBRATION, MAX_VALVE_DELAY, OdafncCalibration
+from ecu.calibration.refspeed import DEFAULT_REFSPEED, RefSpeedCalibration
+from ecu.calibration.table import Param, table
+from ecu.calibration.threshold import DEFAULT_THRESHOLD, ThresholdCalibration
+
+#: Every calibration table: name -> (its default calibration, what it calibrates).
+TABLES = {
+    "odafnc": (DEFAULT_CALIBRATION, "ODAFNC and the ECU shell (ecu/calibration/odafnc.py)"),
+    "refspeed": (DEFAULT_REFSPEED, "reference-speed estimator (ecu/calibration/refspeed.py)"),
+    "threshold": (DEFAULT_THRESHOLD, "threshold ABS (ecu/calibration/threshold.py)"),
+}
+
+__all__ = ["BAR", "DEFAULT_CALIBRATION", "DEFAULT_REFSPEED", "DEFAULT_THRESHOLD",
+           "MAX_VALVE_DELAY", "OdafncCalibration", "Param", "RefSpeedCalibration", "TABLES",
+           "ThresholdCalibration", "table"]

@@ -1,0 +1,114 @@
+"""Calibration of the vehicle reference-speed estimator and its sensor plausibility checks.
+
+One table (SI, rows as in ecu/calibration/table.py), used by the float twin
+(ecu/floatref/refspeed.py) as it is and turned into the firmware's integers
+by ecu/firmware/calibration_q.py `derive_refspeed()` (init time). The
+estimator is a block of the ECU shell that every controller runs (the node
+steps it for each), hence its own table beside the controllers'. Values and
+reasons: docs/ASSUMPTIONS.md, "Reference speed".
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from ecu.calibration.odafnc import DEFAULT_CALIBRATION, OdafncCalibration
+from ecu.calibration.table import param, positive
+
+GRAVITY = 9.81  # m/s^2
+_WHY = "docs/ASSUMPTIONS.md, Reference speed"
+_PROBE = "docs/ASSUMPTIONS.md, Reference speed: the probe window"
+_ROLL = "docs/ASSUMPTIONS.md, Reference speed: the offset learnt while rolling"
+_ODAFNC = "from the controller's calibration (from_odafnc)"
+_PERIODS = "whole ECU periods in the firmware"
+
+
+@dataclass(frozen=True)
+class RefSpeedCalibration:
+    """Gains, limits and plausibility thresholds of the reference-speed estimator (SI)."""
+
+    period: float = positive(0.005, "s", "the ECU cycle", _ODAFNC)
+    wheel_radius: float = positive(0.3, "m", "the ECU's nominal wheel radius R", _ODAFNC)
+    # a reading of a (1 + k g ...) is scaled back by 1 / (1 + pitch_gradient g) (small angles)
+    pitch_gradient: float = param(
+        math.radians(1.0) / GRAVITY, "rad/(m/s^2)", "the ECU's nominal body pitch per unit "
+        "deceleration", "the plant's default (plant/sensors.py): 1 degree per g", low=0.0)
+    max_decel: float = positive(
+        1.5 * GRAVITY, "m/s^2", "the reference falls at most this fast", "EP 0 348 072: slew-rate "
+        "limits set by physically possible decelerations; no car brakes harder than 1.5 g")
+    # a braked wheel is never faster than the car: drift and sensor noise are corrected, a
+    # spinning wheel is not followed
+    max_rise: float = positive(3.0, "m/s^2", "the reference rises to the fastest wheel at most "
+                               "this fast", _WHY)
+    # below coast_decel the tyres carry no brake force: an over-estimate would otherwise hold
+    # the brakes off for good
+    coast_decel: float = positive(
+        0.3, "m/s^2", "coasting: the deceleration estimate weaker than this", _WHY)
+    anchor_rate: float = positive(
+        3.0, "m/s^2", "coasting: the reference falls to the fastest wheel at this rate", _WHY)
+    accel_filter_shift: int = param(
+        3, "1", "deceleration estimate a += (a_meas - a) / 2^shift per period", "time constant "
+        "8 periods, 40 ms", low=0, high=15)
+    check_min_speed: float = param(3.0, "m/s", "wheel checks only above this reference speed",
+                                   _WHY, low=0.0)
+    implausible_slip: float = param(
+        0.9, "1", "a wheel reading below (1 - this) of the reference ... (dead / dropped out)",
+        _WHY, low=0.0, high=1.0)
+    dead_time: float = positive(0.5, "s", "... this long: the sensor is dead", _WHY)
+    # the largest wheel deceleration, full brake torque on no friction, is ~1.1 m/s per period
+    max_wheel_step: float = positive(
+        1.5, "m/s", "a wheel's surface speed jumping more than this in one period is not physical",
+        _WHY)
+    # a dead edge-timed sensor's reading decays as the pitch over the time since its last edge:
+    # the first step is the large one; otherwise the wheel slowed as a wheel does and is locked
+    jump_memory: float = positive(
+        0.04, "s", "a reading fallen into the low band within this of a too large step: the "
+        "sensor, not a locked wheel", _WHY)
+    noisy_up: int = param(8, "1", "leaky counter: + this per implausible step, - 1 per "
+                          "plausible one", _WHY, low=1)
+    noisy_limit: int = param(64, "1", "the sensor is noisy at this count", _WHY, low=1)
+    # its noise moves the accelerometer's output every sample
+    stuck_time: float = positive(0.25, "s", "the accelerometer's raw output unchanged this "
+                                 "long: stuck", _WHY)
+    # under slip control every wheel slips the whole stop: the rear wheel's y_m is set to 0 for
+    # a short window so that it runs up to the car's speed and the reference is re-anchored
+    probe_drift: float = positive(0.05, "m/s^2", "the accelerometer offset assumed left after "
+                                  "learning (2.5 x the default)", _PROBE)
+    probe_rel: float = positive(0.03, "1", "the next probe once probe_drift x time reaches this "
+                                "part of v", _PROBE, high=1.0)
+    probe_gap: float = param(0.5, "s", "at least this between probes", _PROBE, low=0.0)
+    probe_min_speed: float = param(4.0, "m/s", "no probe below this speed (the cut-off is "
+                                   "2.78 m/s)", _PROBE, low=0.0)
+    # a probe costs distance at once and pays back over the rest of the stop; on a high
+    # friction the free wheel's lead also makes the anchor worse
+    probe_remaining: float = param(2.5, "s", "no probe when the stop ends sooner than this "
+                                   "(v / |a_hat|)", _PROBE, low=0.0)
+    probe_min_len: float = param(0.04, "s", "a probe window lasts at least this", _PROBE, low=0.0)
+    probe_quiet: float = param(0.02, "s", "... and ends once the wheel has not risen for this "
+                               "long", _PROBE, low=0.0)
+    probe_margin: float = param(0.02, "m/s", "a rise counts above this (the reading's noise)",
+                                _PROBE, low=0.0)
+    probe_max_len: float = positive(0.3, "s", "a wheel still rising then: no anchor", _PROBE)
+    # a free wheel on a decelerating car runs ahead of it by I a / (R^2 C_s): 0.5 % at 5 m/s^2
+    probe_tol: float = param(0.01, "1", "an anchor is this good: a drift beyond it is learnt",
+                             _PROBE, low=0.0, high=1.0)
+    bias_shift: int = param(1, "1", "the offset estimate moves 1/2^this of each window's "
+                            "measured offset", _PROBE, low=0, high=15)
+    bias_max: float = param(1.0, "m/s^2", "the learnt offset is kept within +-this (a 10 % "
+                            "grade)", _PROBE, low=0.0)
+    # brake released and the wheels together (all roll at the car's speed): the accelerometer's
+    # integral against the wheels' speed change is its offset, the grade included
+    roll_min: float = positive(0.5, "s", "the rolling window's offset replaces the estimate "
+                               "from this long on", _ROLL)
+    roll_max: float = positive(4.0, "s", "then a new window starts (the last offset kept "
+                               "meanwhile)", _ROLL)
+    roll_agree: float = param(0.01, "1", "every wheel within this part of the reference: all "
+                              "roll free", _ROLL, low=0.0, high=1.0)
+
+
+DEFAULT_REFSPEED = RefSpeedCalibration()
+
+
+def from_odafnc(cal: OdafncCalibration = DEFAULT_CALIBRATION) -> RefSpeedCalibration:
+    """The estimator's calibration for an ODAFNC calibration (its period and wheel radius)."""
+    return RefSpeedCalibration(period=cal.period, wheel_radius=cal.wheel_radius)

@@ -1,7 +1,8 @@
-"""Derived figures of the chosen parameters, for docs/ASSUMPTIONS.md (`abs-sim params`)."""
+"""Derived figures of the chosen parameters, for docs/ASSUMPTIONS.md (`abs-sim params`), and
+the calibration tables of ecu/calibration/ as Markdown (`calibration_markdown`)."""
 from __future__ import annotations
 
-from ecu.calibration import DEFAULT_CALIBRATION
+from ecu.calibration import DEFAULT_CALIBRATION, TABLES, table
 from ecu.settings import describe
 from plant.params import BAR, DEFAULT_PARAMS, VehicleParams
 from plant.road_observer import TRANSITION_DELAY, TRANSITION_RATE, Transition
@@ -73,15 +74,42 @@ def _tables(r: dict) -> tuple[list[str], list[tuple[tuple, list[tuple]]]]:
     transitions = (("change at s", "from", "to", "c1", "c2", "c3", "midpoint at s"),
                    [(f"{t['t_change']:.2f}", f"{t['from']:.2f}", f"{t['to']:.2f}", "1", f"{t['c2']:.1f}",
                      f"{t['c3']:.3f}", f"{t['midpoint_time']:.3f}") for t in r["transitions"]])
-    settings = []
-    for name, e in r["ecu_settings"].items():
-        lo = "" if e["min"] is None else f"{'>' if e['min_exclusive'] else '>='} {e['min']:g}"
-        hi = "" if e["max"] is None else f"<= {e['max']:g}"
-        rng = ", ".join(x for x in (lo, hi) if x) or "-"
-        d = e["default"]  # None: derived from other values (odd_ratio, ecu/calibration.py)
-        default = "derived" if d is None else str(d).lower() if isinstance(d, bool) else f"{d:g}"
-        settings.append((name, e["unit"], default, rng, e["description"]))
+    settings = [(name, e["unit"], _default(e["default"]), _range(e["min"], e["max"], e["min_exclusive"]),
+                 e["description"]) for name, e in r["ecu_settings"].items()]
     return lines, [surfaces, transitions, (("name", "unit", "default", "range", "meaning"), settings)]
+
+
+def _range(low, high, low_open: bool) -> str:
+    """A table row's range as text: '> 0, <= 1000', '>= 2', '-' when unbounded."""
+    lo = "" if low is None else f"{'>' if low_open else '>='} {low:g}"
+    hi = "" if high is None else f"<= {high:g}"
+    return ", ".join(x for x in (lo, hi) if x) or "-"
+
+
+def _default(d) -> str:
+    """A default as text (None: derived from other values, as odd_ratio)."""
+    return "derived" if d is None else str(d).lower() if isinstance(d, bool) else f"{d:g}"
+
+
+def _cell(text: str) -> str:
+    """Text safe in a Markdown table cell."""
+    return text.replace("|", "\\|")
+
+
+def calibration_markdown(tables: dict | None = None) -> str:
+    """Every calibration table (ecu/calibration/ TABLES) as Markdown: per table a heading and
+    name | unit | default | range | source, one row per value, in field order; values that
+    `--ecu-set` cannot change are marked "(fixed)" after their name."""
+    out = []
+    for key, (cal, what) in (TABLES if tables is None else tables).items():
+        out += ["" if out else None, f"### {key}: {what}", "",
+                "| name | unit | default | range | source |", "|---|---|---|---|---|"]
+        for p in table(cal):
+            name = f"{p.name} (fixed)" if p.fixed else p.name
+            out.append("| " + " | ".join(_cell(c) for c in (
+                name, p.unit, _default(p.default), _range(p.low, p.high, p.low_open), p.source))
+                + " |")
+    return "\n".join(x for x in out if x is not None)
 
 
 def markdown() -> str:

@@ -18,11 +18,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from ecu.calibration import DEFAULT_CALIBRATION, TABLES, table
+from ecu.calibration import DEFAULT_CALIBRATION, DEFAULT_PEAK_SLIP, TABLES, table
 from ecu.calibration.table import Param, param, rows
-from ecu.firmware.calibration_q import BAR, THETA_Q, derive
+from ecu.firmware.calibration_q import BAR, THETA_Q, derive, derive_peak
 from ecu.floatref.controller import FloatOdafnc
 from ecu.floatref.fuzzy_basis import FuzzyBasis
+from ecu.floatref.peak_slip import PeakSlip
 from ecu.node import make_controller
 from ecu.settings import FIXED, SETTINGS, apply_settings, describe
 from tools import cli
@@ -112,6 +113,15 @@ def test_float_and_firmware_start_from_the_one_nominal_table(change):
     np.testing.assert_array_equal(basis.rule_centres, cal.rule_centres())
 
 
+def test_a_peak_slip_table_reaches_the_float_twin_and_the_firmware():
+    pc = replace(DEFAULT_PEAK_SLIP, dither_half=10, s_start=0.15)
+    fixed = derive_peak(DEFAULT_CALIBRATION, pc)
+    assert (fixed.dither_half, fixed.s_start_q15) == (10, round(0.15 * 32768))
+    est = PeakSlip(DEFAULT_CALIBRATION, pc=pc)
+    assert est.s_hat == [0.15, 0.15] and est.sign(0, 10) == -1.0
+    assert PeakSlip(DEFAULT_CALIBRATION).sign(0, 10) == 1.0  # the default's half period is 20
+
+
 def _imports(path: Path) -> set[str]:
     out = set()
     for node in ast.walk(ast.parse(path.read_text())):
@@ -132,6 +142,14 @@ def test_dependency_direction(package, banned):
         assert bad == [], f"ecu/{package}/{path.name} imports {bad}"
 
 
+def test_the_firmware_takes_only_the_observer_discretisation_from_the_float_twin():
+    """The integers are rounded from the exact discretisation of (24); nothing else of the
+    float twin, its calibration included, is read by the firmware."""
+    found = {m for path in sorted((ECU / "firmware").glob("*.py")) for m in _imports(path)
+             if m.startswith("ecu.floatref")}
+    assert found == {"ecu.floatref.observer"}
+
+
 def test_calibration_markdown_lists_every_row():
     md = calibration_markdown()
     for key, (cal, what) in TABLES.items():
@@ -143,6 +161,7 @@ def test_calibration_markdown_lists_every_row():
     assert "| odd_ratio | 1 | derived | >= 0, <= 1e+06 |" in md
     assert "| period (fixed) | s | 0.005 | - |" in md
     assert "| speed_scheduling | bool | true | - |" in md
+    assert "| prior | (1, 1 (slip)) | ((0.19, 0.06), (0.8, 0.13), (1.17, 0.17)) | - |" in md
 
 
 def test_calibration_markdown_escapes_a_pipe_and_takes_other_tables():

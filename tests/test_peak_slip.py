@@ -21,7 +21,7 @@ from dataclasses import replace
 
 import pytest
 
-from ecu.calibration import DEFAULT_CALIBRATION as CAL
+from ecu.calibration import DEFAULT_CALIBRATION as CAL, DEFAULT_PEAK_SLIP
 from ecu.firmware import peak_slip as fw
 from ecu.firmware.calibration_q import derive_peak
 from ecu.floatref import peak_slip as fl
@@ -161,8 +161,8 @@ def test_clamped_to_the_plausible_range():
     assert max(max(r) for r in up) <= pc.s_max_q15 / Q15
     assert up[-1][0] == pytest.approx(pc.s_max_q15 / Q15)
     _, down = run_fixed(lambda s: 0.5 - 0.6 * s, 800, NO_INERTIA)
-    floor = max(fl.S_MIN, fl.prior_slip(0.5))
-    assert min(min(r) for r in down) >= fl.S_MIN  # before the first seed: S_MIN
+    floor = max(DEFAULT_PEAK_SLIP.s_min, fl.prior_slip(0.5))
+    assert min(min(r) for r in down) >= DEFAULT_PEAK_SLIP.s_min  # before the first seed: s_min
     assert min(min(r) for r in down[pc.settle + 1:]) >= floor - 1e-3  # after it: the floor (mu_veh from the quantised speed)
     assert down[-1][0] == pytest.approx(floor, abs=1e-3)
 

@@ -5,6 +5,7 @@
 | table.py    | `Param`, `param()`    | the row type: name, unit, range, default, source     |
 | odafnc.py   | `OdafncCalibration`   | the ODAFNC (float twin as is, firmware via calibration_q), the ECU shell |
 | refspeed.py | `RefSpeedCalibration` | the reference-speed estimator every controller runs  |
+| peak_slip.py| `PeakSlipCalibration` | the ODAFNC's onboard optimal-slip estimator          |
 | threshold.py| `ThresholdCalibration`| the threshold ABS (ecu/baselines.py)                 |
 
 Nothing here imports the float twin (ecu/floatref/) or the firmware
@@ -16,6 +17,7 @@ the rows through `table()`. `TABLES` lists every table by name.
 from __future__ import annotations
 
 from ecu.calibration.odafnc import BAR, DEFAULT_CALIBRATION, MAX_VALVE_DELAY, OdafncCalibration
+from ecu.calibration.peak_slip import DEFAULT_PEAK_SLIP, PeakSlipCalibration
 from ecu.calibration.refspeed import DEFAULT_REFSPEED, RefSpeedCalibration
 from ecu.calibration.table import Param, table
 from ecu.calibration.threshold import DEFAULT_THRESHOLD, ThresholdCalibration
@@ -24,9 +26,10 @@ from ecu.calibration.threshold import DEFAULT_THRESHOLD, ThresholdCalibration
 TABLES = {
     "odafnc": (DEFAULT_CALIBRATION, "ODAFNC and the ECU shell (ecu/calibration/odafnc.py)"),
     "refspeed": (DEFAULT_REFSPEED, "reference-speed estimator (ecu/calibration/refspeed.py)"),
+    "peak_slip": (DEFAULT_PEAK_SLIP, "onboard optimal-slip estimator (ecu/calibration/peak_slip.py)"),
     "threshold": (DEFAULT_THRESHOLD, "threshold ABS (ecu/calibration/threshold.py)"),
 }
 
-__all__ = ["BAR", "DEFAULT_CALIBRATION", "DEFAULT_REFSPEED", "DEFAULT_THRESHOLD",
-           "MAX_VALVE_DELAY", "OdafncCalibration", "Param", "RefSpeedCalibration", "TABLES",
-           "ThresholdCalibration", "table"]
+__all__ = ["BAR", "DEFAULT_CALIBRATION", "DEFAULT_PEAK_SLIP", "DEFAULT_REFSPEED",
+           "DEFAULT_THRESHOLD", "MAX_VALVE_DELAY", "OdafncCalibration", "Param",
+           "PeakSlipCalibration", "RefSpeedCalibration", "TABLES", "ThresholdCalibration", "table"]

@@ -28,12 +28,13 @@ import numpy as np
 
 from dbc import scaling
 from ecu.calibration.odafnc import BAR, DEFAULT_CALIBRATION, SPEED_FLOOR, OdafncCalibration
+from ecu.calibration.peak_slip import DEFAULT_PEAK_SLIP, PeakSlipCalibration
+from ecu.calibration.peak_slip import GRAVITY as PEAK_GRAVITY  # 9.80665, the refspeed's is 9.81
 from ecu.calibration.refspeed import DEFAULT_REFSPEED, GRAVITY, RefSpeedCalibration
 from ecu.firmware.adaptation import TABLE_CLAMP  # the table term's clamp (one_period_move_q8)
 from ecu.firmware.fuzzy_basis import EXP_LUT_ENTRIES  # the step's table size
 from ecu.firmware.qformat import (BRAKE_DEMAND_SHIFT, DUTY_FULL, Q8, Q10, Q12_SHIFT, Q15, Q16,
                                   Q24_SHIFT, SCHED_SHIFT)
-from ecu.floatref import peak_slip as ps  # the estimator's constants (the float twin's table)
 from ecu.floatref.observer import discretise  # the exact discretisation the integers round
 
 E2_Q = Q10  # e_hat_2 scale
@@ -205,7 +206,7 @@ def derive(cal: OdafncCalibration = DEFAULT_CALIBRATION) -> FixedCalibration:
 @dataclass(frozen=True)
 class PeakCalibration:
     """Integer constants of the onboard optimal-slip estimator (ecu/firmware/peak_slip.py),
-    derived by `derive_peak` from ecu/floatref/peak_slip.py's constants and the calibration."""
+    derived by `derive_peak` from its table (ecu/calibration/peak_slip.py) and the ODAFNC's."""
 
     channels: int
     radius_q16: int  # R * 2^16, for slip (1)
@@ -258,8 +259,9 @@ def one_period_move_q8(fc: FixedCalibration) -> float:
     return 2.0 * psi_norm * (gain + math.sqrt(2.0) * odd) + table_move + 2.0 * math.sqrt(h)
 
 
-def derive_peak(cal: OdafncCalibration = DEFAULT_CALIBRATION) -> PeakCalibration:
-    """The estimator's integers for a calibration (init time, floats allowed)."""
+def derive_peak(cal: OdafncCalibration = DEFAULT_CALIBRATION,
+                pc: PeakSlipCalibration = DEFAULT_PEAK_SLIP) -> PeakCalibration:
+    """The estimator's integers for the ECU's calibration and its own (init time, floats)."""
     t = cal.period
     return PeakCalibration(
         channels=cal.channels,
@@ -269,33 +271,33 @@ def derive_peak(cal: OdafncCalibration = DEFAULT_CALIBRATION) -> PeakCalibration
         kb_q8=_q(cal.brake_gain * BAR, Q8),
         inertia_q8=_q(cal.wheel_inertia * scaling.WHEEL_SPEED_LSB / t, Q8),
         inv_r_q16=_q(1.0 / cal.wheel_radius, Q16),
-        dither_half=ps.DITHER_HALF,
-        lag=ps.LAG,
-        skip=ps.SKIP,
-        dither_q15=_q(ps.DITHER, Q15),
-        smooth_q15=_q(1.0 - math.exp(-ps.SMOOTH_RATE * t), Q15),
-        lam_q15=_q(math.exp(-t * ps.DITHER_HALF / ps.FORGET_S), Q15),
-        gate_q15=_q(ps.GATE, Q15),
-        d_floor_q15=_q(ps.D_FLOOR, Q15),
-        g_max_q15=_q(ps.G_MAX, Q15),
-        gain_tol_q15=_q(ps.GAIN_TOL, Q15),
-        inertia_tol_q15=_q(ps.INERTIA_TOL, Q15),
-        tol_mu_q15=_q(ps.TOL_MU, Q15),
-        step_q15=_q(ps.KAPPA * t * ps.DITHER_HALF, Q15),
-        s_min_q15=_q(ps.S_MIN, Q15),
-        s_max_q15=_q(ps.S_MAX, Q15),
-        s_start_q15=_q(ps.S_START, Q15),
-        settle=ps.SETTLE,
-        early=ps.EARLY_SETTLE,
-        early_mu_q15=_q(ps.EARLY_MU, Q15),
-        jump_q15=_q(ps.JUMP_RATIO, Q15),
-        mu_floor_q15=_q(ps.MU_FLOOR, Q15),
-        mu_alpha_q15=_q(1.0 - math.exp(-t / ps.MU_SLOW_S), Q15),
-        inv_g_milli_q31=_q(scaling.ACCEL_LSB / ps.GRAVITY, 1 << 31),
-        prior_mu_q15=tuple(_q(m, Q15) for m, _ in ps.PRIOR),
-        prior_s_q15=tuple(_q(s, Q15) for _, s in ps.PRIOR),
-        box=1 << ps.BOX_SHIFT,
-        box_shift=ps.BOX_SHIFT,
+        dither_half=pc.dither_half,
+        lag=pc.lag,
+        skip=pc.skip,
+        dither_q15=_q(pc.dither, Q15),
+        smooth_q15=_q(1.0 - math.exp(-pc.smooth_rate * t), Q15),
+        lam_q15=_q(math.exp(-t * pc.dither_half / pc.forget_s), Q15),
+        gate_q15=_q(pc.gate, Q15),
+        d_floor_q15=_q(pc.d_floor, Q15),
+        g_max_q15=_q(pc.g_max, Q15),
+        gain_tol_q15=_q(pc.gain_tol, Q15),
+        inertia_tol_q15=_q(pc.inertia_tol, Q15),
+        tol_mu_q15=_q(pc.tol_mu, Q15),
+        step_q15=_q(pc.kappa * t * pc.dither_half, Q15),
+        s_min_q15=_q(pc.s_min, Q15),
+        s_max_q15=_q(pc.s_max, Q15),
+        s_start_q15=_q(pc.s_start, Q15),
+        settle=pc.settle,
+        early=pc.early_settle,
+        early_mu_q15=_q(pc.early_mu, Q15),
+        jump_q15=_q(pc.jump_ratio, Q15),
+        mu_floor_q15=_q(pc.mu_floor, Q15),
+        mu_alpha_q15=_q(1.0 - math.exp(-t / pc.mu_slow_s), Q15),
+        inv_g_milli_q31=_q(scaling.ACCEL_LSB / PEAK_GRAVITY, 1 << 31),
+        prior_mu_q15=tuple(_q(m, Q15) for m, _ in pc.prior),
+        prior_s_q15=tuple(_q(s, Q15) for _, s in pc.prior),
+        box=pc.box,
+        box_shift=pc.box_shift,
     )
 
 

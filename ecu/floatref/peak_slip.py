@@ -80,38 +80,16 @@ from __future__ import annotations
 
 import math
 
-#: the constants of the estimator (docs/ASSUMPTIONS.md "Onboard optimal slip")
-FORGET_S = 0.3  # s, time constant of the forgetting over the blocks
-KAPPA = 16.0  # 1/s, d ln s_hat / dt per unit elasticity
-G_MAX = 0.5  # |elasticity| used at most
-S_MIN, S_MAX = 0.03, 0.40  # plausible optimal slips (ASSUMPTIONS.md)
-DITHER = 0.15  # relative dither amplitude
-DITHER_HALF = 20  # cycles per half period of the dither (100 ms at 5 ms: 5 Hz)
-SMOOTH_RATE = 20.0  # 1/s: y_m approaches the dithered s_hat at this rate (2 beta of (43))
-BOX_SHIFT = 2  # the force and slip are running means over BOX = 2^BOX_SHIFT cycles
-BOX = 1 << BOX_SHIFT
-MU_SLOW_S = 0.5  # s, time constant of the slow mean of mu_veh
-JUMP_RATIO = 0.35  # relative change of mu_veh that counts as a surface change
-MU_FLOOR = 0.05  # mu_veh's slow mean below this: no surface-change watch
-GRAVITY = 9.80665  # m/s^2
-#: Burckhardt's peak (mu, slip) of snow, wet and dry asphalt (../shared/REFERENCES.md sets)
-PRIOR = ((0.19, 0.06), (0.80, 0.13), (1.17, 0.17))
-S_START = 0.20  # the desired slip before anything is known (mid-range of S_MIN..S_MAX)
-GATE = 0.5  # a block counts only if the slip stayed within +-GATE s_hat of y_m (tracking)
-SETTLE = 100  # cycles after the start or a re-seed before a surface change is looked for
-EARLY_SETTLE = 60  # cycles: the first seed already then if mu_veh < EARLY_MU (low grip)
-EARLY_MU = 0.5
-SKIP = 4  # cycles at the start of each block's window left out (the slip's transition)
-LAG = 12  # cycles from a dither switch to the start of its window (the slip's response)
-D_FLOOR = 1.0e-4  # the slip excursion sum D below this (relative to s_hat): no slope yet
-TOL_MU = 0.5  # ... on low grip only (mu_veh's slow mean below this)
-GAIN_TOL = 0.2  # the brake gain K_b is known to +-this (pad friction): N is shrunk by it
-INERTIA_TOL = 0.2  # and the wheel's inertia I to +-this (rim and tyre): the inertia term's part
+from ecu.calibration.odafnc import SPEED_FLOOR
+from ecu.calibration.peak_slip import DEFAULT_PEAK_SLIP, GRAVITY, PeakSlipCalibration
+
+#: the estimator's constants are its calibration table, ecu/calibration/peak_slip.py (the
+#: names above in upper case are its fields: DITHER_HALF is `dither_half`)
 
 
-def prior_slip(mu: float) -> float:
+def prior_slip(mu: float, prior: tuple = DEFAULT_PEAK_SLIP.prior) -> float:
     """The prior optimal slip for a friction level mu: linear between Burckhardt's peaks."""
-    (m0, s0), (m1, s1), (m2, s2) = PRIOR
+    (m0, s0), (m1, s1), (m2, s2) = prior
     if mu <= m0:
         return s0
     if mu <= m1:
@@ -124,19 +102,22 @@ def prior_slip(mu: float) -> float:
 class PeakSlip:
     """The estimator for `channels` wheels; `begin` once per cycle, then `step` per channel."""
 
-    def __init__(self, cal, channels: int | None = None) -> None:
+    def __init__(self, cal, channels: int | None = None,
+                 pc: PeakSlipCalibration = DEFAULT_PEAK_SLIP) -> None:
+        """`cal`: the ECU's calibration (period, the plant model); `pc`: the estimator's."""
         self.cal = cal
+        self.pc = pc
         self.n = channels or cal.channels
-        self.lam = math.exp(-cal.period * DITHER_HALF / FORGET_S)
-        self.smooth = 1.0 - math.exp(-SMOOTH_RATE * cal.period)
-        self.mu_alpha = 1.0 - math.exp(-cal.period / MU_SLOW_S)
+        self.lam = math.exp(-cal.period * self.pc.dither_half / self.pc.forget_s)
+        self.smooth = 1.0 - math.exp(-self.pc.smooth_rate * cal.period)
+        self.mu_alpha = 1.0 - math.exp(-cal.period / self.pc.mu_slow_s)
         self.reset()
 
     def reset(self) -> None:
         """Blocks empty, s_hat at S_START, y_m at s_hat."""
         n = self.n
-        self.s_hat = [S_START] * n
-        self.y_m = [S_START] * n
+        self.s_hat = [self.pc.s_start] * n
+        self.y_m = [self.pc.s_start] * n
         self.w_prev = [None] * n
         self.s_prev = [0.0] * n
         self.p_prev = [0.0] * n
@@ -151,7 +132,7 @@ class PeakSlip:
         self.mu_slow = 0.0
         self.settled = 0
         self.seeded = False
-        self.floor = S_MIN
+        self.floor = self.pc.s_min
         self.k = 0
 
     def _clear(self, ch: int) -> None:
@@ -166,7 +147,7 @@ class PeakSlip:
         above the prior, which keeps both. A surface change (direction +1: mu rose, -1: it
         fell): every channel's blocks and sums emptied, s_hat moved to the prior only if
         that moves it the same way (more grip: not below s_hat; less: not above)."""
-        p = prior_slip(mu)
+        p = prior_slip(mu, self.pc.prior)
         for ch in range(self.n):
             if direction == 0:
                 if not (self.num[ch] > 0.0 and self.den[ch] > 0.0 and self.s_hat[ch] > p):
@@ -188,33 +169,33 @@ class PeakSlip:
         if not active:
             self.mu_slow = mu
             return
-        if not self.seeded and (self.settled == SETTLE or (
-                self.settled >= EARLY_SETTLE and mu < EARLY_MU)):  # the first friction estimate
+        if not self.seeded and (self.settled == self.pc.settle or (
+                self.settled >= self.pc.early_settle and mu < self.pc.early_mu)):  # the first estimate
             self.reseed(mu)
             self.seeded = True
             self.mu_slow = mu
             self.settled = 0
-        elif (self.settled >= SETTLE and self.mu_slow > MU_FLOOR
-                and abs(mu - self.mu_slow) > JUMP_RATIO * self.mu_slow):
+        elif (self.settled >= self.pc.settle and self.mu_slow > self.pc.mu_floor
+                and abs(mu - self.mu_slow) > self.pc.jump_ratio * self.mu_slow):
             self.reseed(mu, 1 if mu > self.mu_slow else -1)
             self.mu_slow = mu
             self.settled = 0
         self.settled += 1
         self.mu_slow += self.mu_alpha * (mu - self.mu_slow)
-        self.floor = prior_slip(mu) if self.seeded else S_MIN
+        self.floor = prior_slip(mu, self.pc.prior) if self.seeded else self.pc.s_min
         self.k += 1
 
     def sign(self, ch: int, k: int) -> float:
         """The dither sign of channel ch at cycle k (rear in anti-phase)."""
-        sign = 1.0 if (k // DITHER_HALF) % 2 == 0 else -1.0
+        sign = 1.0 if (k // self.pc.dither_half) % 2 == 0 else -1.0
         return -sign if ch % 2 else sign
 
     def _close_block(self, ch: int) -> None:
         """End of a block: its means into the last three, and the slope sums from them."""
         acc = self.acc[ch]
         blocks = self.blocks[ch]
-        good = acc[3] and acc[2] == DITHER_HALF - SKIP
-        blocks.append((acc[0] / acc[2], acc[1] / acc[2], self.sign(ch, self.k - LAG - 1),
+        good = acc[3] and acc[2] == self.pc.dither_half - self.pc.skip
+        blocks.append((acc[0] / acc[2], acc[1] / acc[2], self.sign(ch, self.k - self.pc.lag - 1),
                        acc[4] / acc[2]) if good else None)
         if len(blocks) > 3:
             blocks.pop(0)
@@ -225,23 +206,24 @@ class PeakSlip:
         self.num[ch] = self.lam * self.num[ch] + sg * (f1 - 0.5 * (f0 + f2))
         self.num_p[ch] = self.lam * self.num_p[ch] + sg * (p1 - 0.5 * (p0 + p2))
         self.den[ch] = self.lam * self.den[ch] + sg * (s1 - 0.5 * (s0 + s2))
-        if self.den[ch] > D_FLOOR * s1 and f1 > 0.0:
+        if self.den[ch] > self.pc.d_floor * s1 and f1 > 0.0:
             # K_b and I are known to GAIN_TOL and INERTIA_TOL: the brake-torque and inertia terms'
             # parts of N are that uncertain, and on low grip they cancel to a twentieth: only N
             # beyond that counts
             num = self.num[ch]
-            tol = (GAIN_TOL * abs(self.num_p[ch]) + INERTIA_TOL * abs(num - self.num_p[ch])
-                   if self.mu_slow < TOL_MU else 0.0)
+            pc = self.pc
+            tol = (pc.gain_tol * abs(self.num_p[ch]) + pc.inertia_tol * abs(num - self.num_p[ch])
+                   if self.mu_slow < pc.tol_mu else 0.0)
             num = num - tol if num > tol else num + tol if num < -tol else 0.0
             g = num / self.den[ch] * s1 / f1
-            g = max(-G_MAX, min(G_MAX, g))
-            self.s_hat[ch] *= 1.0 + KAPPA * self.cal.period * DITHER_HALF * g
-            self.s_hat[ch] = max(S_MIN, min(S_MAX, self.s_hat[ch]))
+            g = max(-self.pc.g_max, min(self.pc.g_max, g))
+            self.s_hat[ch] *= 1.0 + self.pc.kappa * self.cal.period * self.pc.dither_half * g
+            self.s_hat[ch] = max(self.pc.s_min, min(self.pc.s_max, self.s_hat[ch]))
 
     def step(self, ch: int, omega: float, v: float, p_hat: float, active: bool) -> float:
         """One cycle of channel ch: update from (omega, v, P_hat); returns y_m."""
         cal = self.cal
-        s = 1.0 - cal.wheel_radius * omega / max(v, 0.05)
+        s = 1.0 - cal.wheel_radius * omega / max(v, SPEED_FLOOR)
         if self.w_prev[ch] is not None and active:
             # the wheel readings are edge averages, T/2 late: their difference stands for the
             # interval that ends one cycle back, where P_hat is the previous cycle's
@@ -250,19 +232,20 @@ class PeakSlip:
             s_mid = 0.5 * (s + self.s_prev[ch])
             ring = self.ring[ch]
             ring.append((force, s_mid, torque / cal.wheel_radius))
-            if len(ring) > BOX:
+            if len(ring) > self.pc.box:
                 ring.pop(0)
             acc = self.acc[ch]
-            if (self.k - LAG - 1) % DITHER_HALF >= SKIP:  # the part of the window that counts
-                acc[0] += sum(x[1] for x in ring) / BOX  # running means over BOX cycles
-                acc[1] += sum(x[0] for x in ring) / BOX
-                acc[4] += sum(x[2] for x in ring) / BOX
+            # the part of the window that counts
+            if (self.k - self.pc.lag - 1) % self.pc.dither_half >= self.pc.skip:
+                acc[0] += sum(x[1] for x in ring) / self.pc.box  # running means over BOX cycles
+                acc[1] += sum(x[0] for x in ring) / self.pc.box
+                acc[4] += sum(x[2] for x in ring) / self.pc.box
                 acc[2] += 1
-                if len(ring) < BOX:
+                if len(ring) < self.pc.box:
                     acc[3] = False
-            if abs(s_mid - self.y_m[ch]) > GATE * self.s_hat[ch]:  # not tracking y_m
+            if abs(s_mid - self.y_m[ch]) > self.pc.gate * self.s_hat[ch]:  # not tracking y_m
                 acc[3] = False
-            if (self.k - LAG) % DITHER_HALF == 0:
+            if (self.k - self.pc.lag) % self.pc.dither_half == 0:
                 self._close_block(ch)
             if self.s_hat[ch] < self.floor:  # not below the prior of the friction now
                 self.s_hat[ch] = self.floor
@@ -271,6 +254,7 @@ class PeakSlip:
         self.w_prev[ch] = omega
         self.s_prev[ch] = s
         self.p_prev[ch] = p_hat
-        target = self.s_hat[ch] * (1.0 + self.sign(ch, self.k) * DITHER) if active else self.s_hat[ch]
+        target = (self.s_hat[ch] * (1.0 + self.sign(ch, self.k) * self.pc.dither) if active
+                  else self.s_hat[ch])
         self.y_m[ch] += self.smooth * (target - self.y_m[ch])
         return self.y_m[ch]

@@ -87,7 +87,9 @@ def _range(low, high, low_open: bool) -> str:
 
 
 def _default(d) -> str:
-    """A default as text (None: derived from other values, as odd_ratio)."""
+    """A default as text (None: derived from other values, as odd_ratio; a tuple: its items)."""
+    if isinstance(d, tuple):
+        return "(" + ", ".join(_default(x) for x in d) + ")"
     return "derived" if d is None else str(d).lower() if isinstance(d, bool) else f"{d:g}"
 
 

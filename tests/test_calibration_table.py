@@ -20,7 +20,8 @@ import pytest
 
 from ecu.calibration import DEFAULT_CALIBRATION, DEFAULT_PEAK_SLIP, TABLES, table
 from ecu.calibration.table import Param, param, rows
-from ecu.firmware.calibration_q import BAR, THETA_Q, derive, derive_peak
+from ecu.firmware.calibration_q import (BAR, THETA_Q, FixedCalibration, FixedRefSpeedCalibration,
+                                     PeakCalibration, derive, derive_peak, formats)
 from ecu.floatref.controller import FloatOdafnc
 from ecu.floatref.fuzzy_basis import FuzzyBasis
 from ecu.floatref.peak_slip import PeakSlip
@@ -177,3 +178,25 @@ def test_calibration_markdown_escapes_a_pipe_and_takes_other_tables():
 def test_params_calibration_prints_the_tables(capsys):
     assert cli.main(["params", "--calibration"]) == 0
     assert capsys.readouterr().out == calibration_markdown() + "\n"
+
+
+DERIVED = (FixedCalibration, PeakCalibration, FixedRefSpeedCalibration)
+
+
+@pytest.mark.parametrize("record", DERIVED, ids=[r.__name__ for r in DERIVED])
+def test_every_firmware_integer_names_its_format_and_its_rows(record):
+    """What an A2L entry of a firmware integer needs: its format and the rows it comes from."""
+    got = formats(record)
+    assert list(got) == [f.name for f in fields(record)]
+    for name, (fmt, sources) in got.items():
+        assert fmt, name
+        for src in sources:
+            key, _, row = src.partition(".")
+            assert row in rows(TABLES[key][0]), f"{record.__name__}.{name}: {src}"
+
+
+@pytest.mark.parametrize("key", ["odafnc", "refspeed", "peak_slip"])
+def test_every_row_of_a_firmware_table_reaches_an_integer(key):
+    """A row no firmware integer is derived from would be a value the firmware ignores."""
+    used = {src for record in DERIVED for _, sources in formats(record).values() for src in sources}
+    assert [p.name for p in table(TABLES[key][0]) if f"{key}.{p.name}" not in used] == []

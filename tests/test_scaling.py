@@ -266,7 +266,7 @@ def test_float_slip_block():
 
 
 def test_the_calibration_lives_under_ecu():
-    """The ECU calibration is ecu/calibration.py, not the float reference's (issue 11)."""
+    """The ECU calibration is ecu/calibration/, not the float reference's."""
     import importlib.util
 
     assert importlib.util.find_spec("ecu.floatref.calibration") is None

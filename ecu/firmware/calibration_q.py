@@ -2,9 +2,13 @@
 
 `derive` (the ODAFNC), `derive_peak` (the onboard optimal-slip estimator) and
 `derive_refspeed` (the reference-speed estimator) turn the SI tables of
-ecu/calibration/ into the integers of the step modules. This module runs at
-init only and may use floats; the step modules use only the integers it
-produces. Formats (see each step module's symbol table):
+ecu/calibration/ into the integers of the step modules. Each field of the
+three records is declared with `derived(format, rows...)`: its integer format
+and the table rows it comes from (`formats()`), what an A2L entry of the
+integer needs beside its row. `derive` is cached per calibration, so the
+settings' check (ecu/settings.py) and the ECU's construction share one
+record. This module runs at init only and may use floats; the step modules
+use only the integers it produces. Formats (see each step module's symbol table):
 
 | quantity              | format                  | storage |
 |-----------------------|-------------------------|---------|
@@ -21,7 +25,7 @@ produces. Formats (see each step module's symbol table):
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field, fields
 from functools import lru_cache
 
 import numpy as np
@@ -44,67 +48,105 @@ OBS_SHIFT = Q24_SHIFT  # observer coefficients in Q24
 Z_FRAC_BITS = 13  # z = |x - c| / sigma in Q13
 CLAMP_SIGMAS = 64  # inputs clamped to 64 sigma beyond the outer centres (bounds z^2)
 SQRT_BITS = Q12_SHIFT  # square roots of pressures in Q12 sqrt(bar)
+FORMAT = "format"  # the key of a derived field's metadata: (integer format, source rows)
+
+
+def derived(fmt: str, *rows: str):
+    """A field of a derived record: its integer format (physical value = integer x the format's
+    LSB) and the table rows it is derived from (ecu/calibration/), read by `formats`."""
+    return field(metadata={FORMAT: (fmt, rows)})
+
+
+def formats(record) -> dict[str, tuple[str, tuple[str, ...]]]:
+    """name -> (integer format, source rows) of every field of a derived record (class or
+    instance): what an A2L characteristic of the integer needs beside its table row."""
+    return {f.name: f.metadata[FORMAT] for f in fields(record)}
 
 
 @dataclass(frozen=True)
 class FixedCalibration:
     """Every integer constant of the firmware step; derived by `derive()`."""
 
-    channels: int
-    sets: int
-    rules: int
-    radius_q16: int  # R * 2^16
-    speed_floor_raw: int  # vehicle speed floor for (1), raw 0.01 m/s
+    channels: int = derived("count", "odafnc.channels")
+    sets: int = derived("count", "odafnc.sets_per_input")
+    rules: int = derived("count", "odafnc.sets_per_input")
+    radius_q16: int = derived("Q16 m", "odafnc.wheel_radius")  # R * 2^16
+    speed_floor_raw: int = derived("raw 0.01 m/s")  # the floor of (1)'s denominator (SPEED_FLOOR)
     # observer (24): x[k+1] = A x[k] + B e1[k], coefficients in Q24 with unit rescaling
-    obs_a: tuple[tuple[int, int], tuple[int, int]]
-    obs_b: tuple[int, int]
-    e1_limit: int  # |e_1|, |e_hat_1| <= 2.0 in Q15
-    e2_limit: int  # |e_hat_2| <= 2048 1/s in Q10
+    obs_a: tuple[tuple[int, int], tuple[int, int]] = derived(
+        "Q24, rows Q15 / Q10", "odafnc.omega_c", "odafnc.omega_o", "odafnc.period")
+    obs_b: tuple[int, int] = derived("Q24, Q15 / Q10 per Q15", "odafnc.omega_c", "odafnc.omega_o",
+                                     "odafnc.period")
+    e1_limit: int = derived("Q15")  # |e_1|, |e_hat_1| <= 2.0
+    e2_limit: int = derived("Q10 1/s")  # |e_hat_2| <= 2048 1/s
     # fuzzy basis (28)-(29)
-    centres_1: np.ndarray  # int64, Q15
-    centres_2: np.ndarray  # int64, Q10
-    inv_sigma_1: int  # z_q13 = |x - c| * inv_sigma >> 16
-    inv_sigma_2: int
-    clamp_1: tuple[int, int]
-    clamp_2: tuple[int, int]
-    centres_1_t: tuple  # the same as Python ints, for the step's loops
-    centres_2_t: tuple
-    exp_lut_t: tuple  # exp(-r) in Q15, r = k/64, k = 0 .. 1025 (the last two 0)
+    centres_1: np.ndarray = derived("int64 Q15", "odafnc.sets_per_input", "odafnc.e1_span")
+    centres_2: np.ndarray = derived("int64 Q10 1/s", "odafnc.sets_per_input", "odafnc.e2_span")
+    # z_q13 = |x - c| * inv_sigma >> 16
+    inv_sigma_1: int = derived("Q16 of Q13 per Q15", "odafnc.sets_per_input", "odafnc.e1_span")
+    inv_sigma_2: int = derived("Q16 of Q13 per Q10", "odafnc.sets_per_input", "odafnc.e2_span")
+    clamp_1: tuple[int, int] = derived("Q15", "odafnc.sets_per_input", "odafnc.e1_span")
+    clamp_2: tuple[int, int] = derived("Q10 1/s", "odafnc.sets_per_input", "odafnc.e2_span")
+    # the same as Python ints, for the step's loops
+    centres_1_t: tuple = derived("Q15", "odafnc.sets_per_input", "odafnc.e1_span")
+    centres_2_t: tuple = derived("Q10 1/s", "odafnc.sets_per_input", "odafnc.e2_span")
+    exp_lut_t: tuple = derived("Q15")  # exp(-r) in Q15, r = k/64, k = 0 .. 1025 (the last two 0)
     # filtered basis (34): psi = b1 phi, psi[k+1] = (a psi + (1 - a) varphi), a in Q15
-    filt_a_q15: int
+    filt_a_q15: int = derived("Q15", "odafnc.b1", "odafnc.period")
     # adaptation (36)-(37): d theta = (e_tilde * gain * psi) >> adapt_shift
-    adapt_gain: int
-    adapt_shift: int
-    odd_gain: int  # the extension's odd-part term, same scale as adapt_gain (0 = paper)
-    table_gain: int  # the extension's table-gain term, same scale as adapt_gain (0 = off)
-    table_q15: np.ndarray  # int64, Q15: unit vector of the nominal rule table
-    m0: int  # Q8 bar/s
-    theta0: np.ndarray  # int64, Q8 bar/s
+    adapt_gain: int = derived("Q8 bar/s per Q30, x 2^(adapt_shift - 30)", "odafnc.gamma",
+                              "odafnc.b1", "odafnc.period")
+    adapt_shift: int = derived("bits", "odafnc.gamma", "odafnc.b1", "odafnc.period",
+                               "odafnc.odd_ratio")
+    # the extension's odd-part term, same scale as adapt_gain (0 = paper)
+    odd_gain: int = derived("as adapt_gain", "odafnc.gamma", "odafnc.b1", "odafnc.period",
+                            "odafnc.odd_ratio", "odafnc.odd_ratio_zero_knowledge",
+                            "odafnc.theta0_scale")
+    # the extension's table-gain term, same scale as adapt_gain (0 = off)
+    table_gain: int = derived("as adapt_gain", "odafnc.gamma", "odafnc.b1", "odafnc.period",
+                              "odafnc.table_ratio")
+    # unit vector of the nominal rule table
+    table_q15: np.ndarray = derived("int64 Q15", "odafnc.omega_c", "odafnc.sets_per_input",
+                                    "odafnc.e1_span", "odafnc.e2_span", "odafnc.g_nom_speed",
+                                    "odafnc.wheel_radius", "odafnc.brake_gain",
+                                    "odafnc.wheel_inertia")
+    m0: int = derived("Q8 bar/s", "odafnc.m0_factor", "odafnc.omega_c", "odafnc.sets_per_input",
+                      "odafnc.e1_span", "odafnc.e2_span", "odafnc.g_nom_speed",
+                      "odafnc.wheel_radius", "odafnc.brake_gain", "odafnc.wheel_inertia")
+    theta0: np.ndarray = derived("int64 Q8 bar/s", "odafnc.theta0_scale", "odafnc.omega_c",
+                                 "odafnc.sets_per_input", "odafnc.e1_span", "odafnc.e2_span",
+                                 "odafnc.g_nom_speed", "odafnc.wheel_radius",
+                                 "odafnc.brake_gain", "odafnc.wheel_inertia")
     # robust term (42): v = sat((e_tilde * rho_over_alpha) >> 16, +-rho)
-    rho: int
-    rho_over_alpha: int
+    rho: int = derived("Q8 bar/s", "odafnc.rho")
+    rho_over_alpha: int = derived("Q16 of Q8 bar/s per Q15", "odafnc.rho", "odafnc.alpha")
     # control (41) and the speed scheduling
-    speed_scheduling: bool
-    sched_gain: int  # u * v_raw * sched_gain >> SCHED_SHIFT = u * v / g_nom_speed
-    u_limit: int
+    speed_scheduling: bool = derived("bool", "odafnc.speed_scheduling")
+    # u * v_raw * sched_gain >> SCHED_SHIFT = u * v / g_nom_speed
+    sched_gain: int = derived("2^SCHED_SHIFT per raw 0.01 m/s", "odafnc.g_nom_speed")
+    u_limit: int = derived("Q8 bar/s")
     # pressure model and valve map
-    supply_q8: int
-    reservoir_q8: int
-    k_build_q8: int  # bar^0.5/s in Q8: rate_q8 = sqrt_q12 * k >> 12
-    k_dump_q8: int
-    half_kt_build: int  # per duty LSB: decrease of sqrt_q12 = duty * this >> 16
-    half_kt_dump: int
-    valve_hold: bool  # hold map (True) or the paper's complementary map
+    supply_q8: int = derived("Q8 bar", "odafnc.supply_pressure")
+    reservoir_q8: int = derived("Q8 bar", "odafnc.reservoir_pressure")
+    k_build_q8: int = derived("Q8 bar^0.5/s", "odafnc.build_gain")  # rate_q8 = sqrt_q12 * k >> 12
+    k_dump_q8: int = derived("Q8 bar^0.5/s", "odafnc.dump_gain")
+    # per duty LSB: decrease of sqrt_q12 = duty * this >> 16
+    half_kt_build: int = derived("Q16 of Q12 sqrt(bar) per duty LSB", "odafnc.build_gain",
+                                 "odafnc.period")
+    half_kt_dump: int = derived("Q16 of Q12 sqrt(bar) per duty LSB", "odafnc.dump_gain",
+                                "odafnc.period")
+    # hold map (True) or the paper's complementary map
+    valve_hold: bool = derived("bool", "odafnc.valve_hold")
     # valve dead time, round(delay / T * 255) duty units (1/255 of T, 19.6 us at 5 ms),
     # as whole periods and the remainder 0..254
-    build_delay_periods: int
-    build_delay_duty: int
-    dump_delay_periods: int
-    dump_delay_duty: int
+    build_delay_periods: int = derived("periods", "odafnc.build_valve_delay", "odafnc.period")
+    build_delay_duty: int = derived("1/255 period", "odafnc.build_valve_delay", "odafnc.period")
+    dump_delay_periods: int = derived("periods", "odafnc.dump_valve_delay", "odafnc.period")
+    dump_delay_duty: int = derived("1/255 period", "odafnc.dump_valve_delay", "odafnc.period")
     # mode manager
-    cutoff_raw: int
-    rearm_raw: int
-    min_demand_raw: int
+    cutoff_raw: int = derived("raw 0.01 m/s", "odafnc.cutoff_speed")
+    rearm_raw: int = derived("raw 0.01 m/s", "odafnc.cutoff_speed", "odafnc.cutoff_hysteresis")
+    min_demand_raw: int = derived("2^-BRAKE_DEMAND_SHIFT of full demand", "odafnc.min_brake_demand")
 
 
 def _q(x: float, scale: float) -> int:
@@ -208,40 +250,52 @@ class PeakCalibration:
     """Integer constants of the onboard optimal-slip estimator (ecu/firmware/peak_slip.py),
     derived by `derive_peak` from its table (ecu/calibration/peak_slip.py) and the ODAFNC's."""
 
-    channels: int
-    radius_q16: int  # R * 2^16, for slip (1)
-    speed_floor_raw: int
-    reservoir_q8: int  # P_low, the pads bear above it (the plant's release pressure)
-    kb_q8: int  # K_b in N m/bar, Q8
-    inertia_q8: int  # I x 0.01 / T: N m per raw 0.01 rad/s change in one cycle, Q8
-    inv_r_q16: int  # 2^16 / R
-    dither_half: int  # cycles
-    lag: int  # cycles
-    skip: int  # cycles of each half period left out of its block
-    dither_q15: int
-    smooth_q15: int  # 1 - exp(-2 beta T)
-    lam_q15: int  # forgetting per block
-    gate_q15: int
-    d_floor_q15: int
-    g_max_q15: int
-    gain_tol_q15: int  # K_b's uncertainty: N is shrunk by this x |N of the torque term|
-    inertia_tol_q15: int  # I's: and by this x |N of the inertia term|
-    tol_mu_q15: int  # ... while mu_veh's slow mean is below this
-    step_q15: int  # KAPPA T H
-    s_min_q15: int
-    s_max_q15: int
-    s_start_q15: int
-    settle: int  # cycles
-    early: int  # cycles: the first seed this early on low grip
-    early_mu_q15: int  # mu_veh below this: low grip
-    jump_q15: int
-    mu_floor_q15: int
-    mu_alpha_q15: int
-    inv_g_milli_q31: int  # 0.001 / g x 2^31: mu_q15 = decel_raw (0.001 m/s^2) x it >> 16
-    prior_mu_q15: tuple
-    prior_s_q15: tuple
-    box: int  # cycles of the force's running mean (a power of 2)
-    box_shift: int  # log2(box)
+    channels: int = derived("count", "odafnc.channels")
+    radius_q16: int = derived("Q16 m", "odafnc.wheel_radius")  # R * 2^16, for slip (1)
+    speed_floor_raw: int = derived("raw 0.01 m/s")
+    # P_low, the pads bear above it (the plant's release pressure)
+    reservoir_q8: int = derived("Q8 bar", "odafnc.reservoir_pressure")
+    kb_q8: int = derived("Q8 N m/bar", "odafnc.brake_gain")  # K_b in N m/bar, Q8
+    # I x 0.01 / T: N m per raw 0.01 rad/s change in one cycle, Q8
+    inertia_q8: int = derived("Q8 N m per raw 0.01 rad/s per period", "odafnc.wheel_inertia",
+                              "odafnc.period")
+    inv_r_q16: int = derived("Q16 1/m", "odafnc.wheel_radius")  # 2^16 / R
+    dither_half: int = derived("periods", "peak_slip.dither_half")  # cycles
+    lag: int = derived("periods", "peak_slip.lag")  # cycles
+    # cycles of each half period left out of its block
+    skip: int = derived("periods", "peak_slip.skip")
+    dither_q15: int = derived("Q15", "peak_slip.dither")
+    smooth_q15: int = derived("Q15", "peak_slip.smooth_rate", "odafnc.period")  # 1 - exp(-2 beta T)
+    # forgetting per block
+    lam_q15: int = derived("Q15", "peak_slip.forget_s", "peak_slip.dither_half", "odafnc.period")
+    gate_q15: int = derived("Q15", "peak_slip.gate")
+    d_floor_q15: int = derived("Q15", "peak_slip.d_floor")
+    g_max_q15: int = derived("Q15", "peak_slip.g_max")
+    # K_b's uncertainty: N is shrunk by this x |N of the torque term|
+    gain_tol_q15: int = derived("Q15", "peak_slip.gain_tol")
+    # I's: and by this x |N of the inertia term|
+    inertia_tol_q15: int = derived("Q15", "peak_slip.inertia_tol")
+    # ... while mu_veh's slow mean is below this
+    tol_mu_q15: int = derived("Q15", "peak_slip.tol_mu")
+    # KAPPA T H
+    step_q15: int = derived("Q15", "peak_slip.kappa", "peak_slip.dither_half", "odafnc.period")
+    s_min_q15: int = derived("Q15", "peak_slip.s_min")
+    s_max_q15: int = derived("Q15", "peak_slip.s_max")
+    s_start_q15: int = derived("Q15", "peak_slip.s_start")
+    settle: int = derived("periods", "peak_slip.settle")  # cycles
+    # cycles: the first seed this early on low grip
+    early: int = derived("periods", "peak_slip.early_settle")
+    early_mu_q15: int = derived("Q15", "peak_slip.early_mu")  # mu_veh below this: low grip
+    jump_q15: int = derived("Q15", "peak_slip.jump_ratio")
+    mu_floor_q15: int = derived("Q15", "peak_slip.mu_floor")
+    mu_alpha_q15: int = derived("Q15", "peak_slip.mu_slow_s", "odafnc.period")
+    # 0.001 / g x 2^31: mu_q15 = decel_raw (0.001 m/s^2) x it >> 16
+    inv_g_milli_q31: int = derived("Q31 per raw 0.001 m/s^2")
+    prior_mu_q15: tuple = derived("Q15", "peak_slip.prior")
+    prior_s_q15: tuple = derived("Q15", "peak_slip.prior")
+    # cycles of the force's running mean (a power of 2)
+    box: int = derived("periods", "peak_slip.box_shift")
+    box_shift: int = derived("bits", "peak_slip.box_shift")  # log2(box)
 
 
 def one_period_move_q8(fc: FixedCalibration) -> float:
@@ -305,38 +359,51 @@ def derive_peak(cal: OdafncCalibration = DEFAULT_CALIBRATION,
 class FixedRefSpeedCalibration:
     """The integers of ecu/firmware/refspeed.py (formats in that module's table)."""
 
-    radius_q16: int  # R * 2^16: wheel raw (0.01 rad/s) x this = surface speed, raw 0.01 m/s in Q16
-    pitch_comp_q15: int  # 1 / (1 + pitch_gradient g) in Q15
-    accel_to_dv_q8: int  # accel raw (0.001 m/s^2) -> speed change per period, Q16 raw 0.01 m/s, x 2^8
-    max_decel_raw: int  # accel raw
-    max_rise_q16: int  # per period, Q16 raw 0.01 m/s
-    accel_filter_shift: int
-    coast_q8: int  # coast_decel, raw 0.001 m/s^2 in Q8
-    anchor_q16: int  # per period, Q16 raw 0.01 m/s
-    check_min_q16: int
-    keep_q15: int  # 1 - implausible_slip in Q15
-    dead_periods: int
-    max_step_q16: int
-    jump_memory_periods: int
-    noisy_up: int
-    noisy_limit: int
-    stuck_periods: int
-    probe_drift_q16: int  # probe_drift x T, Q16 raw 0.01 m/s
-    probe_rel_q15: int
-    probe_gap_periods: int
-    probe_min_q16: int
-    probe_remaining_q4: int  # v_q16 x 2^4 >= -accel_q8 x this: v >= probe_remaining |a_hat|
-    probe_min_periods: int
-    probe_quiet_periods: int
-    probe_margin_q16: int
-    probe_max_periods: int
-    bias_num: int  # the offset from a drift: bias_q8 = drift_q16 x bias_num // (N accel_to_dv_q8)
-    probe_tol_q15: int
-    bias_shift: int
-    bias_max_q8: int
-    roll_min_periods: int
-    roll_max_periods: int
-    roll_agree_q15: int  # roll_agree in Q15
+    # R * 2^16: wheel raw (0.01 rad/s) x this = surface speed, raw 0.01 m/s in Q16
+    radius_q16: int = derived("Q16 raw 0.01 m/s per raw 0.01 rad/s", "refspeed.wheel_radius")
+    # 1 / (1 + pitch_gradient g) in Q15
+    pitch_comp_q15: int = derived("Q15", "refspeed.pitch_gradient")
+    # accel raw (0.001 m/s^2) -> speed change per period, Q16 raw 0.01 m/s, x 2^8
+    accel_to_dv_q8: int = derived("Q8 of Q16 raw 0.01 m/s per raw 0.001 m/s^2", "refspeed.period")
+    max_decel_raw: int = derived("raw 0.001 m/s^2", "refspeed.max_decel")  # accel raw
+    # per period, Q16 raw 0.01 m/s
+    max_rise_q16: int = derived("Q16 raw 0.01 m/s per period", "refspeed.max_rise",
+                                "refspeed.period")
+    accel_filter_shift: int = derived("bits", "refspeed.accel_filter_shift")
+    # coast_decel, raw 0.001 m/s^2 in Q8
+    coast_q8: int = derived("Q8 raw 0.001 m/s^2", "refspeed.coast_decel")
+    # per period, Q16 raw 0.01 m/s
+    anchor_q16: int = derived("Q16 raw 0.01 m/s per period", "refspeed.anchor_rate",
+                              "refspeed.period")
+    check_min_q16: int = derived("Q16 raw 0.01 m/s", "refspeed.check_min_speed")
+    keep_q15: int = derived("Q15", "refspeed.implausible_slip")  # 1 - implausible_slip in Q15
+    dead_periods: int = derived("periods", "refspeed.dead_time", "refspeed.period")
+    max_step_q16: int = derived("Q16 raw 0.01 m/s", "refspeed.max_wheel_step")
+    jump_memory_periods: int = derived("periods", "refspeed.jump_memory", "refspeed.period")
+    noisy_up: int = derived("count", "refspeed.noisy_up")
+    noisy_limit: int = derived("count", "refspeed.noisy_limit")
+    stuck_periods: int = derived("periods", "refspeed.stuck_time", "refspeed.period")
+    # probe_drift x T, Q16 raw 0.01 m/s
+    probe_drift_q16: int = derived("Q16 raw 0.01 m/s per period", "refspeed.probe_drift",
+                                   "refspeed.period")
+    probe_rel_q15: int = derived("Q15", "refspeed.probe_rel")
+    probe_gap_periods: int = derived("periods", "refspeed.probe_gap", "refspeed.period")
+    probe_min_q16: int = derived("Q16 raw 0.01 m/s", "refspeed.probe_min_speed")
+    # v_q16 x 2^4 >= -accel_q8 x this: v >= probe_remaining |a_hat|
+    probe_remaining_q4: int = derived("Q4 of Q16 raw 0.01 m/s per Q8 raw 0.001 m/s^2",
+                                      "refspeed.probe_remaining")
+    probe_min_periods: int = derived("periods", "refspeed.probe_min_len", "refspeed.period")
+    probe_quiet_periods: int = derived("periods", "refspeed.probe_quiet", "refspeed.period")
+    probe_margin_q16: int = derived("Q16 raw 0.01 m/s", "refspeed.probe_margin")
+    probe_max_periods: int = derived("periods", "refspeed.probe_max_len", "refspeed.period")
+    # the offset from a drift: bias_q8 = drift_q16 x bias_num // (N accel_to_dv_q8)
+    bias_num: int = derived("Q16")
+    probe_tol_q15: int = derived("Q15", "refspeed.probe_tol")
+    bias_shift: int = derived("bits", "refspeed.bias_shift")
+    bias_max_q8: int = derived("Q8 raw 0.001 m/s^2", "refspeed.bias_max")
+    roll_min_periods: int = derived("periods", "refspeed.roll_min", "refspeed.period")
+    roll_max_periods: int = derived("periods", "refspeed.roll_max", "refspeed.period")
+    roll_agree_q15: int = derived("Q15", "refspeed.roll_agree")  # roll_agree in Q15
 
 
 def derive_refspeed(rc: RefSpeedCalibration = DEFAULT_REFSPEED) -> FixedRefSpeedCalibration:

@@ -28,15 +28,16 @@ white noise `accel_noise` rms per sample.
 
 All parameters: `SensorParams` (docs/ASSUMPTIONS.md, "Sensors"); scenario
 keys in the `[sensors]` table (plant/scenario.py). Noise is seeded (`seed`),
-one stream per sensor. Faults of the sensors (tools/harness/faults.py kinds
-wheel-dead, wheel-noise, wheel-dropout, accel-stuck) are `SensorFault`s
-applied here.
+one stream per sensor. A fault of the sensors (a `SensorFault`: the
+tools/harness/faults/ kinds wheel-dead, wheel-noise, wheel-dropout,
+accel-stuck) acts through one hook: its `act(sensors)`, called once at its start.
 """
 from __future__ import annotations
 
 import math
 import random
 from dataclasses import dataclass
+from typing import Protocol
 
 from plant.params import GRAVITY
 
@@ -63,15 +64,13 @@ class SensorParams:
 DEFAULT_SENSORS = SensorParams()
 
 
-@dataclass(frozen=True)
-class SensorFault:
-    """A fault of one sensor from `start` (s): wheel-dead, wheel-noise (sigma rad/s),
-    wheel-dropout (the dropout speed raised to `value` m/s), accel-stuck (frozen output)."""
+class SensorFault(Protocol):
+    """A fault of the sensors from `start` (s): `act` sets it on the sensors, once."""
 
-    kind: str
-    wheel: int = 0  # 0 front, 1 rear (wheel faults)
-    value: float = 0.0
-    start: float = 0.0
+    start: float
+
+    def act(self, sensors: Sensors) -> None:
+        """Set the failure (a sensor's `dead`, `noise`, `dropout_omega`, the accelerometer's `stuck`)."""
 
 
 class WheelSensor:
@@ -165,11 +164,7 @@ class Sensors:
         self.faults = tuple(faults)
         self._pending = list(self.faults)
         streams = [random.Random(f"{params.seed}:{name}") for name in ("front", "rear", "accel")]
-        dropout = [None, None]
-        for f in self.faults:
-            if f.kind == "wheel-dropout":
-                dropout[f.wheel] = f.value
-        self.wheels = [WheelSensor(params, radius, omega0[i], streams[i], dropout[i]) for i in (0, 1)]
+        self.wheels = [WheelSensor(params, radius, omega0[i], streams[i]) for i in (0, 1)]
         self.accel = Accelerometer(params, grade, period, streams[2])
         self.omega = tuple(omega0)
         self.long_accel = self.accel.value
@@ -181,12 +176,7 @@ class Sensors:
             if f.start > 0 and t + 1e-12 < f.start:
                 continue
             self._pending.remove(f)
-            if f.kind == "wheel-dead":
-                self.wheels[f.wheel].dead = True
-            elif f.kind == "wheel-noise":
-                self.wheels[f.wheel].noise = f.value
-            elif f.kind == "accel-stuck":
-                self.accel.stuck = self.accel.value
+            f.act(self)
 
     def advance(self, t0: float, omega0, omega1, v0: float, v1: float) -> None:
         """The plant went from (omega0, v0) at t0 to (omega1, v1) one period later."""

@@ -11,7 +11,8 @@ import pytest
 
 from plant.params import GRAVITY
 from plant.scenario import ScenarioError, load_scenario, parse_scenario
-from plant.sensors import DEFAULT_SENSORS, SensorFault, Sensors
+from plant.sensors import DEFAULT_SENSORS, Sensors
+from tools.harness.faults import parse_fault
 
 R = 0.3
 T = 0.005
@@ -79,15 +80,14 @@ def test_accelerometer_sees_deceleration_pitch_bias_and_grade():
 
 
 def test_sensor_faults():
-    faults = (SensorFault("wheel-dead", 0, 0.0, 0.1), SensorFault("accel-stuck", 0, 0.0, 0.2),
-              SensorFault("wheel-noise", 1, 5.0, 0.0))
+    faults = tuple(parse_fault(s) for s in ("wheel-dead:front:0.1", "accel-stuck:0.2", "wheel-noise:rear:5"))
     s = Sensors(DEFAULT_SENSORS, R, (90.0, 90.0), 0.0, T, faults)
     out = _drive(s, lambda t: 90.0 - 20.0 * t, 27.0, 200, decel=6.0)
     assert out[-1][0][0] == 0.0  # dead: no edges, 0 after the dropout time
     assert len({o[1] for o in out[50:]}) == 1  # stuck from 0.2 s
     rear = [o[0][1] for o in out]
     assert max(abs(b - a) for a, b in zip(rear, rear[1:])) > 5.0  # noisy
-    low = Sensors(DEFAULT_SENSORS, R, (20.0, 20.0), 0.0, T, (SensorFault("wheel-dropout", 1, 5.0),))
+    low = Sensors(DEFAULT_SENSORS, R, (20.0, 20.0), 0.0, T, (parse_fault("wheel-dropout:rear:5"),))
     out = _drive(low, lambda t: 20.0 - 10.0 * t, 6.0, 100, decel=3.0)  # 6 m/s -> 4.5 m/s
     assert out[-1][0][1] == 0.0 and out[-1][0][0] > 0.0
 

@@ -11,6 +11,7 @@ from pathlib import Path
 from plant.road_observer import parse_source
 from plant.scenario import ScenarioError, load_scenario
 from tools.harness.closedloop import BOUNDS, CONTROLLERS, ECUS, run
+from tools.harness.faults import FaultError, parse_fault
 
 
 class UsageError(Exception):
@@ -113,8 +114,6 @@ def calibration(specs):
 
 def faults(specs) -> tuple:
     """The parsed --fault specifications; UsageError on a bad one."""
-    from tools.harness.faults import FaultError, parse_fault
-
     try:
         return tuple(parse_fault(s) for s in specs or ())
     except FaultError as exc:

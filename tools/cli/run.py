@@ -10,6 +10,7 @@ from tools.cli.common import (UsageError, add_json, add_plot, add_run_options, c
                               faults, run_reference, plot_dir, report_run, scenario,
                               warn_grade_without_drive)
 from tools.harness.closedloop import BOUNDS, RunConfig
+from tools.harness.faults import LAUNCHER, Kill, kills, usages
 
 #: Timestamps of the run's log: the simulated time of each frame, or the wall clock.
 LOG_TIMES = ("sim", "wall")
@@ -19,10 +20,10 @@ def _no_double_kill(parsed) -> None:
     """One kill:PROC@T per process: a second one would only misreport the first."""
     seen = set()
     for f in parsed:
-        if f.kind == "kill":
-            if f.node in seen:
-                raise UsageError(f"--fault {f}: {f.node} is killed twice; give one kill:{f.node}@T")
-            seen.add(f.node)
+        if isinstance(f, Kill):
+            if f.process in seen:
+                raise UsageError(f"--fault {f}: {f.process} is killed twice; give one kill:{f.process}@T")
+            seen.add(f.process)
 
 
 def _check(args, bus) -> None:
@@ -53,7 +54,7 @@ def system_config(args, parsed, bus):
                         interface=args.interface, channel=args.channel, bitrate=args.bitrate,
                         timeout=args.timeout, progress=sys.stderr.isatty(),
                         hub_port=args.hub_port, announce=not args.json,
-                        kills=tuple((f.node, f.start) for f in parsed if f.kind == "kill"),
+                        kills=kills(parsed),
                         faults=bus, seed=args.seed, hub_host=args.hub_host,
                         ecu_settings=tuple(args.ecu_set), secoc=not args.no_secoc,
                         reply_timeout=args.reply_timeout, **extra)
@@ -73,7 +74,7 @@ def _do_run(args) -> int:
     plot_dir(args.plot)
     parsed = faults(args.fault)
     _no_double_kill(parsed)
-    bus = tuple(spec for spec, f in zip(args.fault or (), parsed) if f.kind != "kill")  # as typed
+    bus = tuple(spec for spec, f in zip(args.fault or (), parsed) if f.where != LAUNCHER)  # as typed
     _check(args, bus)
     if args.hub_host != "127.0.0.1":
         print(f"abs-sim: warning: the hub listens on {args.hub_host}, not loopback: it has no "
@@ -141,9 +142,8 @@ def add_subparser(subparsers) -> None:
     p.add_argument("--timeout", type=positive_number, default=600.0,
                    help="wall-clock limit of the run, s (> 0)")
     p.add_argument("--fault", action="append", metavar="KIND[:ARGS]",
-                   help="a bus fault as in simulate, a third node (flood:ID:RATE, spoof:MSG, "
-                        "fuzz:N), or kill:PROC@T (ecu, plant, hub, logger at simulated time T); "
-                        "repeatable; bus faults need --mode lockstep (tools/harness/faults.py)")
+                   help=f"inject a fault (repeatable): {usages()} (abs-sim faults describes each); "
+                        "all but kill need --mode lockstep")
     p.add_argument("--seed", type=int, default=0, help="seed of the fault injectors")
     p.add_argument("--reply-timeout", type=positive_number, default=5.0,
                    help="lockstep: wall-clock s the plant waits for the ECU's reply to each period "

@@ -7,13 +7,14 @@ from tools.cli.common import (UsageError, add_json, add_plot, add_run_options, c
                               faults, run_reference, plot_dir, report_run, scenario,
                               warn_grade_without_drive)
 from tools.harness.closedloop import RunConfig, run
+from tools.harness.faults import LAUNCHER, LINK, SENSORS, THIRD_NODE, usages
 
 
 def _do_simulate(args) -> int:
     args.reference = run_reference(args.controller, args.reference)
     plot_dir(args.plot)
     parsed = faults(args.fault)
-    kill = next((f for f in parsed if f.kind == "kill"), None)
+    kill = next((f for f in parsed if f.where == LAUNCHER), None)
     if kill is not None:
         raise UsageError(f"--fault {kill}: a process kill needs processes: use abs-sim run")
     cfg = RunConfig(scenario(args.scenario), args.controller, args.reference, args.ecu,
@@ -33,10 +34,8 @@ def add_subparser(subparsers) -> None:
     add_json(p, "print one JSON object of KPIs")
     add_plot(p)
     p.add_argument("--fault", action="append", metavar="KIND[:ARGS]",
-                   help="inject a fault on the in-memory bus (repeatable): drop:P, burst:NODE:START:DUR, "
-                        "dup:P, reorder:P, corrupt:P, stale:P, delay:N, flood:ID:RATE[:START[:DUR]], "
-                        "spoof:MSG, fuzz:N[:RATE]; sensor faults wheel-dead:WHEEL[:START], "
-                        "wheel-noise:WHEEL:SIGMA[:START], wheel-dropout:WHEEL:SPEED, "
-                        "accel-stuck[:START] (tools/harness/faults.py)")
+                   help="inject a fault (repeatable): on the in-memory bus "
+                        f"{usages(LINK, THIRD_NODE)}; in the plant's sensors {usages(SENSORS)} "
+                        "(abs-sim faults describes each)")
     p.add_argument("--seed", type=int, default=0, help="seed of the fault injector")
     p.set_defaults(func=_do_simulate)

@@ -1,8 +1,9 @@
 """The bus between the plant node and the ECU node, period by period, with the faults in one place.
 
-`BusLink` is what the bus does to the frames of one period (tools/harness/faults.py):
-the third node's frames, the seeded injector in front of each receiver's
-validation, and the count of third-node frames each receiver accepted. Every
+`BusLink` is what the bus does to the frames of one period (tools/harness/faults/):
+the third node's frames (the kinds acting as a third node), the seeded
+injector in front of each receiver's validation (the kinds acting on the
+link), and the count of third-node frames each receiver accepted. Every
 driver goes through it: the in-memory loop of `abs-sim simulate`
 (tools/harness/closedloop.py, one link for both directions), the ECU process
 (ecu/__main__.py, through `EcuPort`) and the plant process
@@ -22,7 +23,7 @@ from typing import TYPE_CHECKING
 
 from dbc.codec import Codec
 from dbc.rx import count_accepted
-from tools.harness.faults import DEFAULT_BITRATE, THIRD_NODE_KINDS, FaultInjector, ThirdNode, bus_faults
+from tools.harness.faults import DEFAULT_BITRATE, THIRD_NODE, FaultInjector, ThirdNode, bus_faults
 
 if TYPE_CHECKING:  # names only: the plant process does not load the ECU's code, nor the ECU's the plant's
     from ecu.node import EcuNode
@@ -46,7 +47,7 @@ class BusLink:
         self.bitrate = bitrate or DEFAULT_BITRATE
         self.injector = FaultInjector(self.faults, seed, self.bitrate, period) if self.faults else None
         self.third = (ThirdNode(self.faults, seed, Codec(db), period, self.bitrate)
-                      if any(f.kind in THIRD_NODE_KINDS for f in self.faults) else None)
+                      if any(f.where == THIRD_NODE for f in self.faults) else None)
         self.accepted: dict[str, dict[str, int]] = {"ecu": {}, "plant": {}}  # by receiver, by message
         self.ecu_last: list = []  # the ECU's frames of the previous period (flood model)
         self._wire_k, self._wire = -1, []

@@ -17,7 +17,7 @@ import numpy as np
 from ecu.calibration import DEFAULT_CALIBRATION
 from plant.scenario import load_scenario
 from tools.harness.closedloop import RunConfig, run
-from tools.harness.faults import parse_fault
+from tools.harness.faults import LAUNCHER, REGISTRY, kills, kinds, parse_fault
 from tools.analysis.kpi import trace_kpis
 
 #: ECU_DIAG.SensorFault by code (dbc/abs.dbc's value table)
@@ -49,15 +49,18 @@ SENSOR = ("wheel-dead:front:2", "wheel-dead:rear:2", "wheel-noise:rear:5:2", "wh
 #: real processes on the hub: bus faults in `abs-sim run`, and process kills
 PROCESS = ("drop:0.05 (run)", "fuzz:20000 (run)", "kill:ecu@2", "kill:hub@2", "kill:logger@2",
            "kill:plant@2")
-FULL = MATRIX + THIRD + ATTACK + SENSOR + PROCESS
+_ROWS = MATRIX + THIRD + ATTACK + SENSOR + PROCESS
+#: every registered kind has a row: one without a row above gets its example's
+FULL = _ROWS + tuple(k.example for k in kinds()
+                     if k.kind not in {entry.split()[0].partition(":")[0] for entry in _ROWS})
 
 
 def _split(entry: str) -> tuple[str, int, bool, bool]:
     """'spoof:VALVE_CMD seed=0 no-secoc' -> (fault, seed, as processes?, SecOC on?)."""
     words = entry.split()
     seed = next((int(w[5:]) for w in words if w.startswith("seed=")), 1)
-    return (words[0], seed, "(run)" in words or words[0].startswith("kill:"),
-            "no-secoc" not in words)
+    acts = REGISTRY[words[0].partition(":")[0]].where
+    return words[0], seed, "(run)" in words or acts == LAUNCHER, "no-secoc" not in words
 
 
 def _result_row(label: str, trace) -> dict:
@@ -92,10 +95,10 @@ def process_row(fault: str, scenario: str = "paper", seed: int = 1, label: str |
     f = parse_fault(fault)
     label = label or fault
     work = Path(tempfile.mkdtemp(prefix="abs-campaign-"))
-    kills = ((f.node, f.start),) if f.kind == "kill" else ()
+    killed = kills((f,))
     try:
-        result = run_system(SystemConfig(scenario=scenario, log=str(work / "run.log"), kills=kills,
-                                         faults=() if kills else (fault,), seed=seed,
+        result = run_system(SystemConfig(scenario=scenario, log=str(work / "run.log"), kills=killed,
+                                         faults=() if killed else (fault,), seed=seed,
                                          secoc=secoc))
     except LaunchError as exc:
         return {"fault": label, "crashed": True, "error": str(exc), "stopping_distance_m": None,

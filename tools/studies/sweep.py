@@ -24,6 +24,7 @@ import numpy as np
 from plant.scenario import (CRUISE_RANGE, VEHICLE_KEYS, Scenario, parse_scenario, parse_toml,
                             read_toml_file)
 from plant.surfaces import SURFACES
+from tools.harness.faults import LAUNCHER, FaultError, parse_fault
 
 #: The built-in distributions (package data of `tools`).
 DEFAULT_CONFIG = "builtin:sweep_default"
@@ -124,8 +125,6 @@ def _check_value(name: str, value: Any, key: str, source: str):
         if not isinstance(value, str) or value not in SURFACES:
             raise _fail(source, key, f"unknown surface {value!r} (valid: {', '.join(SURFACES)})")
         return value
-    from tools.harness.faults import FaultError, parse_fault
-
     if not isinstance(value, str):
         raise _fail(source, key, f"must be a fault string such as 'drop:0.01' or 'none', got {value!r}")
     if value != "none":
@@ -133,7 +132,7 @@ def _check_value(name: str, value: Any, key: str, source: str):
             fault = parse_fault(value)
         except FaultError as exc:
             raise _fail(source, key, f"bad fault {exc}") from None
-        if fault.kind == "kill":
+        if fault.where == LAUNCHER:
             raise _fail(source, key, f"{value}: a process kill needs processes (abs-sim run)")
     return value
 
@@ -307,7 +306,6 @@ def run_configs(spec: SweepSpec, seed: int, sample: Sample):
     """The two runs of a sample: (the ECU's, the bound's) closedloop.RunConfig."""
     from ecu.calibration import DEFAULT_CALIBRATION
     from tools.harness.closedloop import RunConfig
-    from tools.harness.faults import parse_fault
 
     cal = replace(DEFAULT_CALIBRATION, period=sample.period_ms * 1.0e-3)
     scenario = sample.scenario(seed)

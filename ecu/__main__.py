@@ -3,7 +3,7 @@
 Lockstep: the frames off the bus go to the node's period function through
 tools/harness/link.py (`EcuPort`, `BusLink`), the same as in `abs-sim simulate`: a
 cycle runs when WHEEL_SPEEDS arrives; with --fault (bus faults,
-tools/harness/faults.py) the frames of each plant period are collected up to the
+tools/harness/faults/) the frames of each plant period are collected up to the
 plant's WHEEL_SPEEDS, the third node's frames (the first ones of the period;
 their number follows from the same seed) are kept apart, the injector acts
 on the plant's frames, and the cycle runs on the ECU's period clock. Realtime: a cycle runs on the ECU's own
@@ -46,7 +46,7 @@ def parse(argv):
     p.add_argument("--stats", help="write counts and timing (JSON) here on exit")
     p.add_argument("--ready", help="touch this file once the bus is open")
     p.add_argument("--fault", action="append", default=[], metavar="KIND[:ARGS]",
-                   help="bus fault on the frames this node receives (lockstep only; tools/harness/faults.py)")
+                   help="bus fault on the frames this node receives (lockstep only; tools/harness/faults/)")
     p.add_argument("--seed", type=int, default=0, help="seed of the fault injector")
     p.add_argument("--fault-origin", type=non_negative_number, default=0.0, metavar="S",
                    help="s of the run before the brake application (the scenario's cruise_s, "

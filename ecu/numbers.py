@@ -2,7 +2,7 @@
 
 One parser for every process: it lives in ecu/ because the ECU's own
 `--ecu-set` parser (ecu/settings.py) needs it and ecu/ imports no tools/;
-tools/harness/faults.py and tools/harness/proc.py use the same one. Pure (re only).
+tools/harness/faults/ and tools/harness/proc.py use the same one. Pure (re only).
 
 Python's float() and int() also take other scripts' digits ('１', '٣'), words
 ('nan', 'infinity') and underscores; a typed number here is plain ASCII

@@ -3,7 +3,7 @@
 Lockstep: send the period's frames, collect the ECU's cycle (its ECU_DIAG
 closes it), and hand them to the node's period function through
 tools/harness/link.py (`BusLink.to_plant`, as `abs-sim simulate` does), which
-advances the plant one period. With --fault (bus faults, tools/harness/faults.py)
+advances the plant one period. With --fault (bus faults, tools/harness/faults/)
 the plant process also transmits the third node's frames (flood, spoof,
 fuzz) ahead of its own in each period, and hears them itself; the ECU's
 frames pass the fault injector before the plant's receive validation.
@@ -78,7 +78,7 @@ def parse(argv):
                    help="print simulated time, speed and ECU mode to stderr as it runs")
     p.add_argument("--fault", action="append", default=[], metavar="KIND[:ARGS]",
                    help="bus fault on the frames this node receives, or a third node it "
-                        "transmits for (lockstep only; tools/harness/faults.py)")
+                        "transmits for (lockstep only; tools/harness/faults/)")
     p.add_argument("--seed", type=int, default=0, help="seed of the fault injector")
     add_key_arguments(p)
     return p.parse_args(argv)

@@ -71,7 +71,7 @@ class PlantNode:
         """`key`: the run's SecOC key (frames secured, VALVE_CMD verified); None: SecOC off.
         A given `codec` must have been made with the same key. `answer_age`: how many
         periods old the period a VALVE_CMD answers may be (0 in lockstep). `sensor_faults`:
-        plant/sensors.py SensorFaults (tools/harness/faults.py sensor_faults)."""
+        plant/sensors.py SensorFaults (tools/harness/faults/ sensor_faults)."""
         self.codec = codec or Codec(key=key)
         self.rx = RxValidator(self.codec.db, "PLANT", Verifier(key) if key is not None else None)
         road = scenario.road()

@@ -1,4 +1,4 @@
-"""Fault injection on the in-memory bus (tools/harness/faults.py, tools/harness/link.py) and what the nodes make of it."""
+"""Fault injection on the in-memory bus (tools/harness/faults/, tools/harness/link.py) and what the nodes make of it."""
 from __future__ import annotations
 
 import subprocess
@@ -91,6 +91,25 @@ def test_drop_and_burst_and_delay_do_what_they_say():
     delay = FaultInjector((parse_fault("delay:2"),))
     assert delay.transfer(frames(2), "ECU", 0.0) == [] and delay.transfer(frames(3), "ECU", 0.005) == []
     assert delay.transfer(frames(4), "ECU", 0.010) == frames(2)
+
+
+def test_the_frame_faults_act_in_the_order_given_and_one_reorder_and_one_delay_act():
+    """Every frame fault acts on each frame in the order given (each draws from the sender's
+    stream); the order and the period stages take the first fault of theirs only."""
+    dropped_first = FaultInjector((parse_fault("drop:1"), parse_fault("dup:1")))
+    assert dropped_first.transfer(frames(4), "PLANT", 0.0) == [] and dropped_first.counts == {"drop": 4, "dup": 0}
+    dup_first = FaultInjector((parse_fault("dup:1"), parse_fault("drop:1")))
+    assert dup_first.transfer(frames(4), "PLANT", 0.0) == [] and list(dup_first.counts) == ["dup", "drop"]
+    for first, second in (("reorder:0.5", "reorder:1"), ("delay:1", "delay:3")):
+        one = FaultInjector((parse_fault(first),), seed=5)
+        two = FaultInjector((parse_fault(first), parse_fault(second)), seed=5)
+        for k in range(6):
+            assert one.transfer(frames(5), "ECU", k * 0.005) == two.transfer(frames(5), "ECU", k * 0.005)
+        assert one.counts == two.counts and one.counts[first.split(":")[0]] > 0
+    swapped = FaultInjector((parse_fault("reorder:1"),)).transfer(frames(4), "PLANT", 0.0)
+    assert swapped == [frames(4)[i] for i in (1, 0, 3, 2)]
+    starving = FaultInjector((parse_fault("stale:0.1"), parse_fault("flood:0x000:10"), parse_fault("drop:0.1")))
+    assert list(starving.counts) == ["stale", "drop", "starved"]  # the report's order
 
 
 def test_corrupt_flips_exactly_one_bit():

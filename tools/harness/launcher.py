@@ -12,7 +12,7 @@ outlives the run. The children run in their own process groups, so a
 terminal's Ctrl-C reaches only the launcher, which stops them in order
 (the plant first, the hub last). On Linux each child also asks the kernel
 for SIGTERM when the launcher dies (prctl PR_SET_PDEATHSIG), so even a
-SIGKILL of the launcher leaves no process behind. Bus faults (--fault, tools/harness/faults.py) go to
+SIGKILL of the launcher leaves no process behind. Bus faults (--fault, tools/harness/faults/) go to
 the ECU and the plant with the seed; kill:PROC@T is carried out here, by
 polling the plant's simulated time every 50 ms. The log's timestamps are the
 simulated time in lockstep (SystemConfig.log_time "sim", tools/harness/logger.py
@@ -72,7 +72,7 @@ class SystemConfig:
     announce: bool = False  # print the hub's address (for live viewers) to stderr
     extra_plant_args: list = field(default_factory=list)
     kills: tuple = ()  # (process name, simulated time s): SIGKILL it then (--fault kill:PROC@T)
-    faults: tuple = ()  # bus fault specs (tools/harness/faults.py), given to the ECU and the plant
+    faults: tuple = ()  # bus fault specs (tools/harness/faults/), given to the ECU and the plant
     seed: int = 0  # of the fault injectors
     hub_host: str = "127.0.0.1"  # the embedded hub's address: loopback unless asked otherwise
     ecu_settings: tuple = ()  # NAME=VALUE calibration overrides for the ECU (ecu/settings.py)

@@ -48,7 +48,7 @@ def bitrate(text: str) -> int:
 
 def add_bus_arguments(parser) -> None:
     """--interface/--channel/--bitrate as python-can's own tools have them (dbc/bus.py open_bus
-    takes them; the bit rate is also the fault model's, tools/harness/faults.py)."""
+    takes them; the bit rate is also the fault model's, tools/harness/faults/)."""
     parser.add_argument("-i", "--interface", help="python-can interface (socketcan, remote, virtual, ...); "
                         "default: python-can's configuration")
     parser.add_argument("-c", "--channel", help="channel (vcan0, ws://127.0.0.1:PORT/, ...)")

@@ -37,3 +37,9 @@ def index(wheel: str, wheels: tuple[str, ...] = HALF) -> int:
         return wheels.index(wheel)
     except ValueError:
         raise ValueError(f"unknown wheel {wheel!r} (this car's wheels: {', '.join(wheels)})") from None
+
+
+def column_names(base: str, wheels: tuple[str, ...] = HALF) -> tuple[str, ...]:
+    """The per-wheel columns of a table (rows, CSV), in wheel order: `omega_f`, `omega_r`
+    for the half car (the position's initial), `omega_fl`, ... for the two-track car."""
+    return tuple(f"{base}_{w[0] if w in HALF else w.lower()}" for w in wheels)

@@ -8,87 +8,34 @@ surface's locked-wheel floor r (plant/tyre.py).
 
 The plant is a pure step: `Plant.step(state, inputs)` returns the state one
 PWM period later and the outputs, all in SI units.  It never reads a clock.
-Index 0 is the front wheel, index 1 the rear wheel.
+It implements plant/vehicle.py's VehicleModel: every per-wheel tuple is in
+the order of its `wheels` (dbc/wheels.py HALF: index 0 front, 1 rear).
 
 Within a period the valve phases (plant.hydraulics.delayed_phases: the
 PWM phases of this period's command and, over the first dead time, of the
-earlier ones) of both wheels split the period into intervals; each interval is integrated up to
-its switching instant with classic RK4 on (x, v, omega_f, omega_r), the
+earlier ones) of every wheel split the period into intervals; each interval is integrated up
+to its switching instant with classic RK4 on (x, v, omega per wheel), the
 pressures following their closed form.  The RK4 substep is at most
 `max_substep`, and smaller at low speed where the wheel dynamics get stiff.
 """
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
+from dbc.wheels import HALF
 from plant import hydraulics
 from plant.params import DEFAULT_PARAMS, GRAVITY, VehicleParams
 from plant.road import Road
 from plant.tyre import STIFFNESS_PER_LOAD, force_ratio
+from plant.vehicle import PlantInputs, PlantOutputs, PlantState
 
 #: Below this speed (m/s) the slip is computed against it, to keep (1) finite.
 SLIP_SPEED_FLOOR = 0.05
 #: The vehicle counts as stopped below this speed (m/s), as the KPIs define it.
 STOP_SPEED = 0.1
-#: No prescribed slip on either wheel (PlantInputs.prescribed_slip = None).
-_FREE = (None, None)
 #: How many periods' interval schedules a Plant keeps (Plant._intervals); about 600 differ
 #: in the paper run.
 _SCHEDULES_KEPT = 4096
-
-
-@dataclass(frozen=True)
-class PlantState:
-    """Integrator state: time, distance, speed, wheel speeds, cylinder pressures.
-
-    commands: the valve commands of the periods before, latest first, each
-    (duty_build, duty_dump) per wheel: the delayed valves still follow them at
-    the start of the next period (as many as the dead times reach back, at least
-    one); periods before t = 0 count as de-energised (build open, dump closed).
-    """
-
-    t: float  # s
-    x: float  # m
-    v: float  # m/s
-    omega: tuple[float, float]  # rad/s
-    pressure: tuple[float, float]  # Pa
-    commands: tuple[tuple[tuple[float, float], tuple[float, float]], ...] = ()
-
-
-@dataclass(frozen=True)
-class PlantInputs:
-    """What acts on the plant during one PWM period.
-
-    duty_build / duty_dump: valve-open fractions of the period per wheel.
-    brake_demand: the driver's demand, 0..1 of the full supply pressure.
-    prescribed_slip: None (no prescription), or one entry per wheel: a float
-    makes that wheel follow the slip exactly (omega = v (1 - s) / R at every
-    RK4 stage; its own dynamics and pressure are not integrated, the pressure
-    is held), None integrates it as usual from its valves.  Two floats are
-    the `ideal` baseline: no actuator, no wheel dynamics.
-    """
-
-    duty_build: tuple[float, float]
-    duty_dump: tuple[float, float]
-    brake_demand: float = 1.0
-    prescribed_slip: tuple[float | None, float | None] | None = None
-
-
-@dataclass(frozen=True)
-class PlantOutputs:
-    """Signals at the end of the period, SI units."""
-
-    t: float
-    x: float
-    v: float
-    accel: float  # m/s^2 (negative when braking)
-    omega: tuple[float, float]
-    pressure: tuple[float, float]
-    slip: tuple[float, float]
-    normal_force: tuple[float, float]
-    long_force: tuple[float, float]
-    surface_index: int
 
 
 def _phase_at(phases: list[tuple[float, int]], t: float) -> int:
@@ -105,7 +52,14 @@ def slip_of(v: float, omega: float, radius: float) -> float:
 
 
 class Plant:
-    """The half-vehicle plant on one road, stepped one PWM period at a time."""
+    """The half vehicle of the paper (wheels dbc.wheels.HALF, front then rear) on one road,
+    stepped one PWM period at a time; a plant.vehicle.VehicleModel.
+
+    The RK4 runs a right-hand side specialised to the two wheels (`_rhs`, `_rk4_pair`: the
+    hot path, measured) unless `specialised` is False; then it runs the generic N-wheel one
+    (`wheel_rhs`, `_rk4`), which gives the same floats (tests/test_plant.py pins them)."""
+
+    wheels = HALF
 
     def __init__(
         self,
@@ -113,6 +67,7 @@ class Plant:
         params: VehicleParams = DEFAULT_PARAMS,
         period: float = 0.005,
         max_substep: float = 0.0005,
+        specialised: bool = True,
     ) -> None:
         for name in ("build_valve_delay", "dump_valve_delay"):
             delay = getattr(params, name)
@@ -122,14 +77,16 @@ class Plant:
         self.params = params
         self.period = period
         self.max_substep = max_substep
-        # hot-path copies of the parameters used by _deriv
+        self.specialised = specialised
+        self._free = (None,) * len(self.wheels)  # no prescribed slip on any wheel
+        # hot-path copies of the parameters used by _rhs
         self._radius, self._inertia = params.wheel_radius, params.wheel_inertia
         self._brake_gain, self._release = params.brake_gain, params.release_pressure
         # gravity along the road (0.0 on a level road: the sums below are then unchanged)
         self._grade_accel = GRAVITY * math.sin(math.atan(params.grade))
         self._history = max(1, hydraulics.history_length(
             period, params.build_valve_delay, params.dump_valve_delay))
-        # the same floats the properties compute on every call (hot path: _deriv)
+        # the same floats the properties compute on every call (hot path: _rhs)
         self._half_weight, self._wheelbase = params.half_weight, params.wheelbase
         self._b_r, self._cg = params.b_r, params.cg_height
         self._accel_per_force = -2.0 / params.mass_kg  # (10): -2.0 / M_v * (F_f + F_r)
@@ -147,18 +104,18 @@ class Plant:
 
     def initial_state(self, v0: float) -> PlantState:
         """Free-rolling wheels at v0, brakes released."""
+        n = len(self.wheels)
         w = v0 / self.params.wheel_radius
-        p = self.params.reservoir_pressure
-        return PlantState(0.0, 0.0, v0, (w, w), (p, p))
+        return PlantState(0.0, 0.0, v0, (w,) * n, (self.params.reservoir_pressure,) * n)
 
     # -- forces -----------------------------------------------------------
-    def forces(self, t: float, v: float, slip_f: float, slip_r: float):
-        """Eq. (2)-(4) and (8)-(9): normal and longitudinal forces, and accel (10), at time t."""
-        return self._forces(self.road.surface_at(t), v, slip_f, slip_r)
+    def forces(self, t: float, v: float, slips: tuple[float, ...]):
+        """Eq. (2)-(4) and (8)-(9) at time t: (normal forces, longitudinal forces) per wheel,
+        N, and the acceleration (10), m/s^2."""
+        return self._forces(self.road.surface_at(t), v, slips)
 
-    def _forces(self, surf, v: float, slip_f: float, slip_r: float):
-        phi_f = force_ratio(slip_f, surf.mu0, surf.png, v, surf.locked_ratio)
-        phi_r = force_ratio(slip_r, surf.mu0, surf.png, v, surf.locked_ratio)
+    def _forces(self, surf, v: float, slips: tuple[float, ...]):
+        phi_f, phi_r = (force_ratio(s, surf.mu0, surf.png, v, surf.locked_ratio) for s in slips)
         # (8) with F_i = N_i phi_i solved for N_f (the tyre ratio does not depend on N)
         cg = self._cg
         n_f = self._half_weight * (self._b_r + cg * phi_r) / (
@@ -167,25 +124,42 @@ class Plant:
         n_r = self._half_weight - n_f  # (6)
         f_f, f_r = n_f * phi_f, n_r * phi_r
         accel = self._accel_per_force * (f_f + f_r) - self._grade_accel  # (10), and the grade
-        return n_f, n_r, f_f, f_r, accel
+        return (n_f, n_r), (f_f, f_r), accel
 
-    def _deriv(self, surf, v, w_f, w_r, p_f, p_r, fixed=_FREE):
-        """Right-hand side of (10) and (15): (dx/dt, dv/dt, dw_f/dt, dw_r/dt); a wheel with a
-        fixed slip has dw/dt = 0 here. The integrator calls `_rhs` directly."""
-        return (v, *self._rhs(surf, fixed)(v, w_f, w_r, p_f, p_r))
+    def wheel_rhs(self, surf, fixed=None):
+        """rhs(v, omega, pressure) -> (dv/dt, dw/dt per wheel) of (10) and (15) on one surface,
+        written once over the wheels: the generic right-hand side any vehicle's wheels share
+        (the car's own part is `_forces`). A wheel with a prescribed slip (`fixed`, as
+        PlantInputs.prescribed_slip) has that slip and dw/dt = 0."""
+        fixed = self._free if fixed is None else fixed
+        r, inertia, floor = self._radius, self._inertia, SLIP_SPEED_FLOOR
+        brake_torque, forces = self.params.brake_torque, self._forces
 
-    def _rhs(self, surf, fixed=_FREE):
-        """rhs(v, w_f, w_r, p_f, p_r) -> (dv/dt, dw_f/dt, dw_r/dt) of (10) and (15) on one
-        surface, a wheel with a fixed slip (`fixed`, as PlantInputs.prescribed_slip) held.
+        def rhs(v, omega, pressure):
+            v_slip = v if v > floor else floor  # slip_of
+            slips = tuple(1.0 - r * w / v_slip if s is None else s for w, s in zip(omega, fixed))
+            _, long_force, accel = forces(surf, v, slips)
+            # (15): I dw/dt = F_x R - K_b max(P - P_release, 0) (docs/ASSUMPTIONS.md)
+            return (0.0 if v <= 0.0 else accel,
+                    tuple(0.0 if s is not None else (f * r - brake_torque(p)) / inertia
+                          for f, p, s in zip(long_force, pressure, fixed)))
+
+        return rhs
+
+    def _rhs(self, surf, fixed=None):
+        """rhs(v, w_f, w_r, p_f, p_r) -> (dv/dt, dw_f/dt, dw_r/dt): `wheel_rhs` specialised to
+        the half car's two wheels, a wheel with a fixed slip (`fixed`) held.
 
         Eq. (1), the tyre (2)-(4) (plant/tyre.py force_ratio) and (8)-(10) (_forces) are
         inlined, operation for operation the same floats (the hot path of the plant: about
         47 calls a period); what does not change within a surface is bound once here."""
-        if fixed is _FREE:
+        if fixed is None:
             rhs = self._free_rhs.get(surf)
             if rhs is not None:
                 return rhs
-        fix_f, fix_r = fixed
+            fix_f, fix_r = self._free
+        else:
+            fix_f, fix_r = fixed
         free_f, free_r = fix_f is None, fix_r is None
         r, floor = self._radius, SLIP_SPEED_FLOOR
         mu0, lr = surf.mu0, surf.locked_ratio
@@ -196,7 +170,6 @@ class Plant:
         apf, grade = self._accel_per_force, self._grade_accel
         kb, p_rel, inertia = self._brake_gain, self._release, self._inertia
         exp, copysign = math.exp, math.copysign
-
         def rhs(v, w_f, w_r, p_f, p_r):
             v_slip = v if v > floor else floor  # slip_of
             lam_f = 1.0 - r * w_f / v_slip if free_f else fix_f
@@ -254,7 +227,7 @@ class Plant:
                 dw_r = 0.0
             return accel, dw_f, dw_r
 
-        if fixed is _FREE:
+        if fixed is None:
             self._free_rhs[surf] = rhs
         return rhs
 
@@ -272,21 +245,21 @@ class Plant:
         history = (command,) + state.commands
         commands = history[: self._history]
         fixed = inputs.prescribed_slip
-        if fixed is not None and fixed[0] is not None and fixed[1] is not None:
+        if fixed is not None and None not in fixed:
             return self._step_prescribed(state, fixed, commands)
-        if fixed is None:
-            fixed = _FREE
-        fix_f, fix_r = fixed
+        if fixed is not None and all(s is None for s in fixed):
+            fixed = None
 
         t0 = state.t
         intervals = self._intervals(history, t0)
         x, v = state.x, state.v
-        w_f, w_r = state.omega
-        pa, pb = state.pressure
+        omega, pressure = state.omega, state.pressure
+        held = self._free if fixed is None else tuple(s is not None for s in fixed)
         res, kb, kd = self._res, self._kb, self._kd
         surface_at = self.road.surface_at
-        for span, mid, phase_a, phase_b in intervals:
-            rhs = self._rhs(surface_at(t0 + mid), fixed)  # one surface per interval
+        pair = self.specialised and len(self.wheels) == 2
+        for span, mid, phases in intervals:
+            surf = surface_at(t0 + mid)  # one surface per interval
             n_sub = max(1, math.ceil(span / self._substep_limit(v) - 1e-9))
             h = span / n_sub
             half_h = 0.5 * h
@@ -297,49 +270,28 @@ class Plant:
                 mids.append(tau + half_h)
                 ends.append(tau + h)
                 tau += h
-            # the pressures there; a held (or prescribed) wheel keeps its pressure
-            hold_a = fix_f is not None or phase_a == hydraulics.HOLD
-            hold_b = fix_r is not None or phase_b == hydraulics.HOLD
-            mid_a, end_a, pa_next = hydraulics.pressures_at(
-                phase_a, pa, mids, ends, span, supply, res, kb, kd, hold_a)
-            mid_b, end_b, pb_next = hydraulics.pressures_at(
-                phase_b, pb, mids, ends, span, supply, res, kb, kd, hold_b)
-            p1a, p1b = pa, pb
-            for p2a, p2b, p3a, p3b in zip(mid_a, mid_b, end_a, end_b):
-                a1, b1, c1 = rhs(v, w_f, w_r, p1a, p1b)
-                v2, wf2, wr2 = v + half_h * a1, w_f + half_h * b1, w_r + half_h * c1
-                a2, b2, c2 = rhs(v2, wf2, wr2, p2a, p2b)
-                v3, wf3, wr3 = v + half_h * a2, w_f + half_h * b2, w_r + half_h * c2
-                a3, b3, c3 = rhs(v3, wf3, wr3, p2a, p2b)
-                v4, wf4, wr4 = v + h * a3, w_f + h * b3, w_r + h * c3
-                a4, b4, c4 = rhs(v4, wf4, wr4, p3a, p3b)
-                x += h * (v + 2 * v2 + 2 * v3 + v4) / 6.0  # dx/dt = v at each stage
-                v += h * (a1 + 2 * a2 + 2 * a3 + a4) / 6.0
-                w_f += h * (b1 + 2 * b2 + 2 * b3 + b4) / 6.0
-                w_r += h * (c1 + 2 * c2 + 2 * c3 + c4) / 6.0
-                if v < 0.0:  # max(v, 0.0), keeping max's result for -0.0 and NaN
-                    v = 0.0
-                if w_f < 0.0:
-                    w_f = 0.0
-                if w_r < 0.0:
-                    w_r = 0.0
-                p1a, p1b = p3a, p3b  # the next substep's p(tau): this one's p(tau + h)
-            pa, pb = pa_next, pb_next
-        r = self._radius
-        if fix_f is not None:
-            w_f = v * (1.0 - fix_f) / r
-        if fix_r is not None:
-            w_r = v * (1.0 - fix_r) / r
-        new = PlantState(t0 + T, x, v, (w_f, w_r), (pa, pb), commands)
+            # per wheel the pressures there; a held (or prescribed) wheel keeps its pressure
+            at = [hydraulics.pressures_at(phase, p, mids, ends, span, supply, res, kb, kd,
+                                          bool(hold) or phase == hydraulics.HOLD)
+                  for phase, p, hold in zip(phases, pressure, held)]
+            if pair:
+                x, v, omega = _rk4_pair(self._rhs(surf, fixed), h, x, v, omega, pressure, at)
+            else:
+                x, v, omega = _rk4(self.wheel_rhs(surf, fixed), h, x, v, omega, pressure, at)
+            pressure = tuple(p_next for _, _, p_next in at)
+        if fixed is not None:
+            r = self._radius
+            omega = tuple(w if s is None else v * (1.0 - s) / r for w, s in zip(omega, fixed))
+        new = PlantState(t0 + T, x, v, tuple(omega), tuple(pressure), commands)
         return new, self.outputs(new)
 
     def _intervals(self, history, t0: float) -> tuple:
-        """The period's intervals (span, midpoint, front phase, rear phase), from t0 on: the
-        valve phases with the solenoids' dead times (plant.hydraulics.delayed_phases: the
-        first `delay` of the period still follows the earlier periods' commands) of both
-        wheels and the road-surface changes split the period. `history`: this period's
-        command, then the earlier ones. Without a surface change within the period the
-        intervals depend on the commands only and are kept (the same few recur)."""
+        """The period's intervals (span, midpoint, phase per wheel), from t0 on: the valve
+        phases with the solenoids' dead times (plant.hydraulics.delayed_phases: the first
+        `delay` of the period still follows the earlier periods' commands) of every wheel
+        and the road-surface changes split the period. `history`: this period's command,
+        then the earlier ones. Without a surface change within the period the intervals
+        depend on the commands only and are kept (the same few recur)."""
         T = self.period
         changes = {start - t0 for start in self.road.starts if t0 < start < t0 + T}
         key = None if changes else history
@@ -350,7 +302,8 @@ class Plant:
                 cached = key = None
             if cached is not None:
                 return cached
-        phases = [self._wheel_phases(tuple((c[0][i], c[1][i]) for c in history)) for i in (0, 1)]
+        phases = [self._wheel_phases(tuple((c[0][i], c[1][i]) for c in history))
+                  for i in range(len(self.wheels))]
         # union of switching instants and road-surface changes within the period
         cuts = sorted({end for ph in phases for end, _ in ph} | changes | {T})
         out = []
@@ -360,7 +313,7 @@ class Plant:
             if span <= 0.0:
                 continue
             mid = 0.5 * (t_prev + t_cut)
-            out.append((span, mid, _phase_at(phases[0], mid), _phase_at(phases[1], mid)))
+            out.append((span, mid, tuple(_phase_at(ph, mid) for ph in phases)))
             t_prev = t_cut
         out = tuple(out)
         if key is not None:
@@ -369,7 +322,7 @@ class Plant:
             self._schedules[key] = out
         return out
 
-    def _step_prescribed(self, state: PlantState, slip: tuple[float, float], commands=None):
+    def _step_prescribed(self, state: PlantState, slip: tuple[float, ...], commands=None):
         """The `ideal` baseline: wheels follow the prescribed slip exactly; RK4 on (x, v).
 
         The period is split at road-surface changes, one surface per interval."""
@@ -378,12 +331,13 @@ class Plant:
         cuts = sorted({start - t0 for start in self.road.starts if t0 < start < t0 + T} | {T})
         x, v = state.x, state.v
         t_prev = 0.0
+        slip = tuple(slip)
         for t_cut in cuts:
             span = t_cut - t_prev
             surf = self.road.surface_at(t0 + 0.5 * (t_prev + t_cut))
 
             def acc(vv):
-                return self._forces(surf, vv, slip[0], slip[1])[4] if vv > 0.0 else 0.0
+                return self._forces(surf, vv, slip)[2] if vv > 0.0 else 0.0
 
             n_sub = max(1, math.ceil(span / self.max_substep - 1e-9))
             h = span / n_sub
@@ -396,7 +350,7 @@ class Plant:
                 v = max(0.0, v + h * (k1v + 2 * k2v + 2 * k3v + k4v) / 6.0)
             t_prev = t_cut
         r = self.params.wheel_radius
-        omega = (v * (1.0 - slip[0]) / r, v * (1.0 - slip[1]) / r)
+        omega = tuple(v * (1.0 - s) / r for s in slip)
         new = PlantState(state.t + T, x, v, omega, state.pressure,
                          state.commands if commands is None else commands)
         return new, self.outputs(new)
@@ -416,9 +370,60 @@ class Plant:
     def outputs(self, s: PlantState) -> PlantOutputs:
         """Derived signals for a state."""
         r = self.params.wheel_radius
-        lam = (slip_of(s.v, s.omega[0], r), slip_of(s.v, s.omega[1], r))
-        n_f, n_r, f_f, f_r, accel = self.forces(s.t, s.v, *lam)
-        return PlantOutputs(
-            s.t, s.x, s.v, accel, s.omega, s.pressure, lam, (n_f, n_r), (f_f, f_r),
-            self.road.index_at(s.t),
-        )
+        lam = tuple(slip_of(s.v, w, r) for w in s.omega)
+        normal, long_force, accel = self.forces(s.t, s.v, lam)
+        return PlantOutputs(s.t, s.x, s.v, accel, s.omega, s.pressure, lam, normal, long_force,
+                            self.road.index_at(s.t))
+
+
+def _rk4(rhs, h: float, x: float, v: float, omega, pressure, at):
+    """RK4 substeps of length h on (x, v, omega per wheel) over one interval: rhs(v, omega,
+    pressure) (Plant.wheel_rhs); `at` per wheel (p at the substeps' midpoints, at their ends,
+    p after) from hydraulics.pressures_at, `pressure` p at the interval's start."""
+    half_h = 0.5 * h
+    p1 = pressure
+    for p2, p3 in zip(zip(*(a[0] for a in at)), zip(*(a[1] for a in at))):
+        a1, d1 = rhs(v, omega, p1)
+        v2, w2 = v + half_h * a1, [w + half_h * d for w, d in zip(omega, d1)]
+        a2, d2 = rhs(v2, w2, p2)
+        v3, w3 = v + half_h * a2, [w + half_h * d for w, d in zip(omega, d2)]
+        a3, d3 = rhs(v3, w3, p2)
+        v4, w4 = v + h * a3, [w + h * d for w, d in zip(omega, d3)]
+        a4, d4 = rhs(v4, w4, p3)
+        x += h * (v + 2 * v2 + 2 * v3 + v4) / 6.0  # dx/dt = v at each stage
+        v += h * (a1 + 2 * a2 + 2 * a3 + a4) / 6.0
+        omega = [w + h * (b1 + 2 * b2 + 2 * b3 + b4) / 6.0
+                 for w, b1, b2, b3, b4 in zip(omega, d1, d2, d3, d4)]
+        if v < 0.0:  # max(v, 0.0), keeping max's result for -0.0 and NaN
+            v = 0.0
+        omega = [0.0 if w < 0.0 else w for w in omega]
+        p1 = p3  # the next substep's p(tau): this one's p(tau + h)
+    return x, v, omega
+
+
+def _rk4_pair(rhs, h: float, x: float, v: float, omega, pressure, at):
+    """`_rk4` specialised to two wheels, on Plant._rhs (the same floats: tests/test_plant.py)."""
+    half_h = 0.5 * h
+    w_f, w_r = omega
+    p1a, p1b = pressure
+    (mid_a, end_a, _), (mid_b, end_b, _) = at
+    for p2a, p2b, p3a, p3b in zip(mid_a, mid_b, end_a, end_b):
+        a1, b1, c1 = rhs(v, w_f, w_r, p1a, p1b)
+        v2, wf2, wr2 = v + half_h * a1, w_f + half_h * b1, w_r + half_h * c1
+        a2, b2, c2 = rhs(v2, wf2, wr2, p2a, p2b)
+        v3, wf3, wr3 = v + half_h * a2, w_f + half_h * b2, w_r + half_h * c2
+        a3, b3, c3 = rhs(v3, wf3, wr3, p2a, p2b)
+        v4, wf4, wr4 = v + h * a3, w_f + h * b3, w_r + h * c3
+        a4, b4, c4 = rhs(v4, wf4, wr4, p3a, p3b)
+        x += h * (v + 2 * v2 + 2 * v3 + v4) / 6.0
+        v += h * (a1 + 2 * a2 + 2 * a3 + a4) / 6.0
+        w_f += h * (b1 + 2 * b2 + 2 * b3 + b4) / 6.0
+        w_r += h * (c1 + 2 * c2 + 2 * c3 + c4) / 6.0
+        if v < 0.0:
+            v = 0.0
+        if w_f < 0.0:
+            w_f = 0.0
+        if w_r < 0.0:
+            w_r = 0.0
+        p1a, p1b = p3a, p3b
+    return x, v, (w_f, w_r)

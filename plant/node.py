@@ -38,24 +38,43 @@ from dbc.codec import Codec
 from dbc.rx import ACCEPTED, RxValidator
 from dbc.secoc import Verifier
 from dbc.signals import message_signals
-from plant.model import STOP_SPEED, Plant, PlantInputs
+from dbc.wheels import HALF, column_names, message_names, signal_names
+from plant.model import STOP_SPEED, Plant
 from plant.road_observer import ReferenceSlip
 from plant.scenario import Scenario
 from plant.sensors import Sensors
+from plant.vehicle import PlantInputs, released
 
 #: The columns of PlantNode.rows (SI: s, m/s, m, rad/s, -, Pa/s, Pa; duties 0..1).
 #: u, theta_norm and observer_error are the ECU's ECU_CTRL_* values (every second period),
 #: held from the last frame; theta_norm and observer_error are NaN before the first one
 #: (and throughout without an ECU: `ideal`). New columns go at the end: tests and tools
 #: address the first ones by position.
-ROW_FIELDS = ("t", "v", "x", "omega_f", "omega_r", "slip_f", "slip_r", "ref_f", "ref_r", "u_f",
-              "u_r", "p_f", "p_r", "duty_build_f", "duty_build_r", "mode", "surface",
-              "duty_dump_f", "duty_dump_r", "theta_norm_f", "theta_norm_r",
-              "observer_error_f", "observer_error_r",
-              # issue 12: the ECU's estimates (ECU_REFSPEED, NaN before the first one) and the
-              # sensors' readings (what WHEEL_SPEEDS and LONG_ACCEL carried), SensorFault
-              "v_est", "accel_est", "omega_meas_f", "omega_meas_r", "accel_meas", "sensor_fault")
-CTRL_FRAMES = ("ECU_CTRL_FRONT", "ECU_CTRL_REAR")
+#: Per-wheel columns are one per wheel in wheel order (dbc/wheels.py column_names: omega_f,
+#: omega_r). The ECU's estimates (ECU_REFSPEED, NaN before the first one) and the sensors'
+#: readings (what WHEEL_SPEEDS and LONG_ACCEL carried) and SensorFault close the row.
+def row_fields(wheels: tuple[str, ...] = HALF) -> tuple[str, ...]:
+    """The columns of PlantNode.rows for a car with these wheels."""
+    def each(*bases):
+        return tuple(name for base in bases for name in column_names(base, wheels))
+
+    return ("t", "v", "x", *each("omega", "slip", "ref", "u", "p", "duty_build"), "mode",
+            "surface", *each("duty_dump", "theta_norm", "observer_error"), "v_est", "accel_est",
+            *each("omega_meas"), "accel_meas", "sensor_fault")
+
+
+ROW_FIELDS = row_fields(HALF)
+#: The per-wheel signals the node sends, by message: (DBC base name, PlantOutputs field, or
+#: "sensors" for the wheel-speed sensors' readings); one signal per wheel (dbc/wheels.py).
+WHEEL_SIGNALS = {
+    "REFERENCE_SLIP": (("RefSlip", "y_m"),),
+    "PLANT_TRUTH_A": (("Pressure", "pressure"), ("Slip", "slip")),
+    "PLANT_TRUTH_C": (("WheelSpeed", "omega"),),
+    "WHEEL_SPEEDS": (("WheelSpeed", "sensors"),),
+}
+#: The per-wheel VALVE_CMD duties the node applies (dbc/wheels.py signal_names).
+DUTY_BUILD, DUTY_DUMP = signal_names("DutyBuild", HALF), signal_names("DutyDump", HALF)
+CTRL_FRAMES = message_names("ECU_CTRL_", HALF)
 #: the signals the node encodes (SI in, raw out) and decodes (raw in, SI or 0..1 out), by message
 SIGNALS = ("REFERENCE_SLIP", "BRAKE_DEMAND", "PLANT_TRUTH_A", "PLANT_TRUTH_B", "PLANT_TRUTH_C",
            "LONG_ACCEL", "WHEEL_SPEEDS", "VALVE_CMD", "ECU_REFSPEED", "ECU_DIAG", *CTRL_FRAMES)
@@ -82,6 +101,8 @@ class PlantNode:
         self.actuator = actuator
         self.lock_below = lock_below
         self.tracking_from: list[float | None] = [None, None]  # actuator: switch time per wheel, s
+        self.wheels = self.plant.wheels
+        n = len(self.wheels)
         self.period = period
         self.state = self.plant.initial_state(scenario.v0)
         self.cruise_periods = int(round(scenario.cruise / period))
@@ -91,7 +112,7 @@ class PlantNode:
         self.out = self._outputs(self.state)
         params = self.plant.params
         self.sensors = Sensors(scenario.sensor_params(), params.wheel_radius, self.out.omega,
-                               params.grade, period, tuple(sensor_faults))
+                               params.grade, period, tuple(sensor_faults), self.wheels)
         self.v_est = math.nan  # the ECU's ECU_REFSPEED: vehicle speed (m/s) and acceleration
         self.accel_est = math.nan
         self.sensor_fault = 0  # ECU_DIAG.SensorFault
@@ -111,11 +132,17 @@ class PlantNode:
         # command); realtime has a reply latency and passes the receive timeout (dbc/rx.py)
         self.answer_age = answer_age
         self.in_fallback = False
-        self.u = [0.0, 0.0]
-        self.theta_norm = [math.nan, math.nan]  # Pa/s, ||theta|| per wheel (ECU_CTRL_*)
-        self.observer_error = [math.nan, math.nan]  # e_tilde_1 per wheel (ECU_CTRL_*)
+        self.u = [0.0] * n
+        self.theta_norm = [math.nan] * n  # Pa/s, ||theta|| per wheel (ECU_CTRL_*)
+        self.observer_error = [math.nan] * n  # e_tilde_1 per wheel (ECU_CTRL_*)
         # raw <-> SI of every signal, from the DBC's scales and ranges (dbc/signals.py)
         self.sig = {name: message_signals(name, self.codec.db) for name in SIGNALS}
+        # message -> ((signal, its encoder, source, wheel index), ...) of WHEEL_SIGNALS
+        self._wheel_signals = {
+            msg: tuple((name, self.sig[msg][name].to_raw_si, source, i)
+                       for base, source in entries
+                       for i, name in enumerate(signal_names(base, self.wheels)))
+            for msg, entries in WHEEL_SIGNALS.items()}
         self.mode = 0
         self.stopped = False
 
@@ -139,11 +166,8 @@ class PlantNode:
         enc = self.codec.encode
         self.y_m = self.reference.update(o.t, o.v)
         sig = self.sig
-        ref = sig["REFERENCE_SLIP"]
         frames = [] if self.reference.kind == "onboard" else [  # onboard: no road observer
-            enc("REFERENCE_SLIP", {"RefSlipFront": ref["RefSlipFront"].to_raw_si(self.y_m),
-                                   "RefSlipRear": ref["RefSlipRear"].to_raw_si(self.y_m)},
-                scaling=False)]
+            enc("REFERENCE_SLIP", self._wheel_raw("REFERENCE_SLIP"), scaling=False)]
         frames += [
             enc("BRAKE_DEMAND",
                 {"BrakeDemand": sig["BRAKE_DEMAND"]["BrakeDemand"].to_raw_si(self.brake_demand),
@@ -151,12 +175,8 @@ class PlantNode:
                 scaling=False),
         ]
         if self.k % 2 == 0:
-            a, b = sig["PLANT_TRUTH_A"], sig["PLANT_TRUTH_B"]
-            frames.append(enc("PLANT_TRUTH_A", {
-                "PressureFront": a["PressureFront"].to_raw_si(o.pressure[0]),
-                "PressureRear": a["PressureRear"].to_raw_si(o.pressure[1]),
-                "SlipFront": a["SlipFront"].to_raw_si(o.slip[0]),
-                "SlipRear": a["SlipRear"].to_raw_si(o.slip[1])}, scaling=False))
+            b = sig["PLANT_TRUTH_B"]
+            frames.append(enc("PLANT_TRUTH_A", self._wheel_raw("PLANT_TRUTH_A"), scaling=False))
             if not self.cruising:  # SimTime and Distance count from the brake application
                 frames.append(enc("PLANT_TRUTH_B", {
                     "Distance": b["Distance"].to_raw_si(o.x),
@@ -165,19 +185,22 @@ class PlantNode:
                     "ValveFallback": int(self.in_fallback)}, scaling=False))
         c = sig["PLANT_TRUTH_C"]
         frames.append(enc("PLANT_TRUTH_C", {
-            "VehicleSpeed": c["VehicleSpeed"].to_raw_si(o.v),
-            "WheelSpeedFront": c["WheelSpeedFront"].to_raw_si(o.omega[0]),
-            "WheelSpeedRear": c["WheelSpeedRear"].to_raw_si(o.omega[1]),
+            "VehicleSpeed": c["VehicleSpeed"].to_raw_si(o.v), **self._wheel_raw("PLANT_TRUTH_C"),
             "LongAccel": c["LongAccel"].to_raw_si(o.accel)}, scaling=False))
         sensors = self.sensors
         frames.append(enc("LONG_ACCEL", {
             "LongAccel": sig["LONG_ACCEL"]["LongAccel"].to_raw_si(sensors.long_accel)},
             scaling=False))
-        w = sig["WHEEL_SPEEDS"]
-        frames.append(enc("WHEEL_SPEEDS", {  # what the sensors read: no vehicle speed
-            "WheelSpeedFront": w["WheelSpeedFront"].to_raw_si(sensors.omega[0]),
-            "WheelSpeedRear": w["WheelSpeedRear"].to_raw_si(sensors.omega[1])}, scaling=False))
+        # what the sensors read: no vehicle speed
+        frames.append(enc("WHEEL_SPEEDS", self._wheel_raw("WHEEL_SPEEDS"), scaling=False))
         return frames
+
+    def _wheel_raw(self, message: str) -> dict:
+        """The raw values of a message's per-wheel signals (WHEEL_SIGNALS) this period."""
+        sources = {"y_m": (self.y_m,) * len(self.wheels), "sensors": self.sensors.omega}
+        o = self.out
+        return {name: to_raw(sources[src][i] if src in sources else getattr(o, src)[i])
+                for name, to_raw, src, i in self._wheel_signals[message]}
 
     def receive(self, frame_id: int, data: bytes) -> str:
         """Feed one frame from the bus (validated; time is the simulated time); its status."""
@@ -232,12 +255,12 @@ class PlantNode:
             self.in_fallback = True
         if self.in_fallback:
             self.fallback_periods += 1
-            return PlantInputs((1.0, 1.0), (0.0, 0.0), self.brake_demand)
+            return released(len(self.wheels), self.brake_demand)
         if age > 0:  # within answer_age (realtime): applied, but it answered an earlier period
             self.late_applied += 1
         duty = self._duty
-        return PlantInputs((duty("DutyBuildFront"), duty("DutyBuildRear")),
-                           (duty("DutyDumpFront"), duty("DutyDumpRear")), self.brake_demand)
+        return PlantInputs(tuple(duty(name) for name in DUTY_BUILD),
+                           tuple(duty(name) for name in DUTY_DUMP), self.brake_demand)
 
     def _duty(self, name: str) -> float:
         """A VALVE_CMD duty as the fraction of the period, raw / 255 (dbc/signals.py)."""
@@ -274,7 +297,8 @@ class PlantNode:
             mode = 0 if cruising else int(o.v >= self.lock_below)
         else:  # the ECU's mode as its ECU_DIAG said; none (0) once that has timed out
             mode = self.mode if self.rx.valid("ECU_DIAG", o.t) else 0
-        self.rows.append((o.t, o.v, o.x, *o.omega, *o.slip, self.y_m, self.y_m, *self.u,
+        self.rows.append((o.t, o.v, o.x, *o.omega, *o.slip, *(self.y_m,) * len(self.wheels),
+                          *self.u,
                           *o.pressure, *inputs.duty_build, mode, o.surface_index,
                           *inputs.duty_dump, *self.theta_norm, *self.observer_error,
                           *self._estimates()))
@@ -302,10 +326,11 @@ class PlantNode:
     def final_row(self) -> tuple:
         """The sample after the last period (the stop)."""
         o = self.out
-        last = self.rows[-1]
-        return (o.t, o.v, o.x, *o.omega, *o.slip, last[7], last[8], 0.0, 0.0, *o.pressure,
-                1.0, 1.0, 0, o.surface_index, 0.0, 0.0, *self.theta_norm, *self.observer_error,
-                *self._estimates())
+        n = len(self.wheels)
+        ref = 3 + 2 * n  # the row's reference columns (row_fields): held from the last period
+        return (o.t, o.v, o.x, *o.omega, *o.slip, *self.rows[-1][ref:ref + n], *(0.0,) * n,
+                *o.pressure, *(1.0,) * n, 0, o.surface_index, *(0.0,) * n, *self.theta_norm,
+                *self.observer_error, *self._estimates())
 
     def _estimates(self) -> tuple:
         """The row's issue-12 columns: the ECU's estimates, the sensor readings, SensorFault."""

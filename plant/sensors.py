@@ -38,9 +38,8 @@ import math
 import random
 from dataclasses import dataclass
 
+from dbc.wheels import HALF
 from plant.params import GRAVITY
-
-WHEELS = ("front", "rear")
 
 
 @dataclass(frozen=True)
@@ -69,7 +68,7 @@ class SensorFault:
     wheel-dropout (the dropout speed raised to `value` m/s), accel-stuck (frozen output)."""
 
     kind: str
-    wheel: int = 0  # 0 front, 1 rear (wheel faults)
+    wheel: int = 0  # the wheel's index in its car's wheels (dbc/wheels.py index; wheel faults)
     value: float = 0.0
     start: float = 0.0
 
@@ -156,21 +155,25 @@ class Accelerometer:
 
 
 class Sensors:
-    """Both wheel-speed sensors and the accelerometer of one run, with their faults."""
+    """One wheel-speed sensor per wheel and the accelerometer of one run, with their faults."""
 
-    def __init__(self, params: SensorParams, radius: float, omega0: tuple[float, float],
-                 grade: float, period: float, faults: tuple[SensorFault, ...] = ()) -> None:
+    def __init__(self, params: SensorParams, radius: float, omega0: tuple[float, ...],
+                 grade: float, period: float, faults: tuple[SensorFault, ...] = (),
+                 wheels: tuple[str, ...] = HALF) -> None:
+        """`omega0` and `wheels` (dbc/wheels.py positions, which seed the noise streams):
+        one entry per wheel."""
         self.params = params
         self.period = period
         self.faults = tuple(faults)
         self._pending = list(self.faults)
-        streams = [random.Random(f"{params.seed}:{name}") for name in ("front", "rear", "accel")]
-        dropout = [None, None]
+        streams = [random.Random(f"{params.seed}:{name}") for name in wheels + ("accel",)]
+        dropout = [None] * len(wheels)
         for f in self.faults:
             if f.kind == "wheel-dropout":
                 dropout[f.wheel] = f.value
-        self.wheels = [WheelSensor(params, radius, omega0[i], streams[i], dropout[i]) for i in (0, 1)]
-        self.accel = Accelerometer(params, grade, period, streams[2])
+        self.wheels = [WheelSensor(params, radius, w0, rng, drop)
+                       for w0, rng, drop in zip(omega0, streams, dropout)]
+        self.accel = Accelerometer(params, grade, period, streams[-1])
         self.omega = tuple(omega0)
         self.long_accel = self.accel.value
 
@@ -191,5 +194,6 @@ class Sensors:
     def advance(self, t0: float, omega0, omega1, v0: float, v1: float) -> None:
         """The plant went from (omega0, v0) at t0 to (omega1, v1) one period later."""
         self._start_faults(t0)
-        self.omega = tuple(self.wheels[i].advance(t0, self.period, omega0[i], omega1[i]) for i in (0, 1))
+        self.omega = tuple(sensor.advance(t0, self.period, w0, w1)
+                           for sensor, w0, w1 in zip(self.wheels, omega0, omega1))
         self.long_accel = self.accel.advance((v1 - v0) / self.period)

@@ -31,7 +31,7 @@ masses = st.sampled_from([1100.0, 1800.0, 300.0, 5000.0])
 def test_load_transfer_eqs_6_to_10(surface, v, slip_f, slip_r, mass):
     prm = DEFAULT_PARAMS.with_mass(mass)
     plant = one_surface_plant(surface, prm)
-    n_f, n_r, f_f, f_r, accel = plant.forces(0.0, v, slip_f, slip_r)
+    (n_f, n_r), (f_f, f_r), accel = plant.forces(0.0, v, (slip_f, slip_r))
     w_half = 0.5 * mass * GRAVITY
     assert prm.half_weight == pytest.approx(w_half, rel=1e-15)
     # (6)
@@ -55,9 +55,9 @@ def test_load_transfer_eqs_6_to_10(surface, v, slip_f, slip_r, mass):
 
 def test_braking_moves_load_to_the_front():
     plant = one_surface_plant("dry")
-    n_f0, n_r0, *_ = plant.forces(0.0, 20.0, 0.0, 0.0)
+    (n_f0, n_r0), *_ = plant.forces(0.0, 20.0, (0.0, 0.0))
     assert n_f0 == pytest.approx(n_r0)  # a_f = b_r: static load equal
-    n_f, n_r, f_f, f_r, accel = plant.forces(0.0, 20.0, 0.2, 0.2)
+    (n_f, n_r), (f_f, f_r), accel = plant.forces(0.0, 20.0, (0.2, 0.2))
     assert n_f > n_f0 > n_r and accel < 0.0
 
 
@@ -234,7 +234,7 @@ def _reference_run(plant, v0, slip0, slip1, p0, periods, n_fine=4000):
     def f(t, y):
         x, v, w1 = y
         lam1 = slip1 if slip1 is not None else slip_of(v, w1, r)
-        _, _, _, f_r, accel = plant.forces(0.0, v, slip0, lam1)
+        _, (_, f_r), accel = plant.forces(0.0, v, (slip0, lam1))
         dw1 = 0.0 if slip1 is not None else (f_r * r - prm.brake_torque(pressure(t))) / prm.wheel_inertia
         return np.array([v, accel if v > 0.0 else 0.0, dw1])
 
@@ -442,10 +442,53 @@ def test_integrators_rhs_is_the_forces_and_eq15(surface, v, w_f, w_r, p_f, p_r, 
     r = prm.wheel_radius
     v_slip = v if v > 0.05 else 0.05
     lam = (1.0 - r * w_f / v_slip, 1.0 - r * w_r / v_slip)
-    n_f, n_r, f_f, f_r, acc = plant.forces(0.0, v, *lam)
+    (n_f, n_r), (f_f, f_r), acc = plant.forces(0.0, v, lam)
     assert accel == (0.0 if v <= 0.0 else acc)
     assert dw_f == (f_f * r - prm.brake_torque(p_f)) / prm.wheel_inertia
     assert dw_r == (f_r * r - prm.brake_torque(p_r)) / prm.wheel_inertia
     held = plant._rhs(SURFACES[surface], (0.2, None))(v, w_f, w_r, p_f, p_r)
     assert held[1] == 0.0
-    assert held[0] == (0.0 if v <= 0.0 else plant.forces(0.0, v, 0.2, lam[1])[4])
+    assert held[0] == (0.0 if v <= 0.0 else plant.forces(0.0, v, (0.2, lam[1]))[2])
+
+
+prescribed = st.one_of(st.none(), st.sampled_from([0.0, 1.0, 0.2]), st.floats(-1.0, 1.0))
+
+
+@settings(deadline=None, max_examples=400)
+@given(st.sampled_from(sorted(SURFACES)), st.floats(0.0, 60.0), st.floats(0.0, 250.0),
+       st.floats(0.0, 250.0), st.floats(0.0, 2e7), st.floats(0.0, 2e7), masses,
+       st.sampled_from([0.0, 0.08, -0.05]), prescribed, prescribed)
+def test_specialised_rhs_is_the_generic_one(surface, v, w_f, w_r, p_f, p_r, mass, grade,
+                                            fix_f, fix_r):
+    """The half car's inlined two-wheel right-hand side (Plant._rhs) gives exactly the floats
+    of the generic one written over the wheels (Plant.wheel_rhs), prescribed wheels included."""
+    from dataclasses import replace
+    plant = one_surface_plant(surface, replace(DEFAULT_PARAMS.with_mass(mass), grade=grade))
+    surf = SURFACES[surface]
+    fixed = None if fix_f is None and fix_r is None else (fix_f, fix_r)
+    accel, dw_f, dw_r = plant._rhs(surf, fixed)(v, w_f, w_r, p_f, p_r)
+    g_accel, g_dw = plant.wheel_rhs(surf, fixed)(v, (w_f, w_r), (p_f, p_r))
+    assert (accel, dw_f, dw_r) == (g_accel, *g_dw)
+    assert [math.copysign(1.0, x) for x in (accel, dw_f, dw_r)] == \
+        [math.copysign(1.0, x) for x in (g_accel, *g_dw)]
+
+
+@pytest.mark.parametrize("scenario", ["paper", "jump-dry-ice"])
+def test_specialised_step_is_the_generic_one(scenario):
+    """A whole run of random valve commands, demands and prescribed slips gives the same
+    states, bit for bit, on the specialised two-wheel RK4 and on the generic N-wheel one."""
+    import random
+    sc = load_scenario(scenario)
+    fast = Plant(sc.road(), sc.vehicle_params(), 0.005)
+    generic = Plant(sc.road(), sc.vehicle_params(), 0.005, specialised=False)
+    rng = random.Random(7)
+    a = b = fast.initial_state(sc.v0)
+    for k in range(1500):
+        duty = [rng.choice((0.0, 1.0, rng.random())) for _ in range(4)]
+        fix = rng.choice((None, None, None, (0.1, None), (None, 0.2), (0.15, 0.15)))
+        inp = PlantInputs(tuple(duty[:2]), tuple(duty[2:]), rng.choice((1.0, 0.5)), fix)
+        (a, out_a), (b, out_b) = fast.step(a, inp), generic.step(b, inp)
+        assert a == b and out_a == out_b, k
+        if a.v < 0.1:
+            break
+    assert k > 100

@@ -57,7 +57,7 @@ def test_k_front_recovers_the_plant_tyre_ratio_through_its_load_transfer():
     plant = Plant(sc.road(), sc.vehicle_params())
     ax = Axles.of(plant.params)
     for slip in (0.05, 0.15, 0.3):
-        n_f, _, f_f, f_r, accel = plant.forces(0.0, 10.0, slip, 0.0)
+        (n_f, _), (f_f, f_r), accel = plant.forces(0.0, 10.0, (slip, 0.0))
         assert f_r == 0.0
         z = -accel / 9.81
         assert k_front(z, ax, 0.0) == pytest.approx(f_f / n_f, rel=1e-9)

@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from dbc.wheels import HALF
 from plant.model import STOP_SPEED
 
 #: A wheel counts as locked at this slip or above.
@@ -17,8 +18,10 @@ def stop_index(v: np.ndarray) -> int | None:
     return int(idx[0]) if idx.size else None
 
 
-def kpis(t, v, x, slip, reference, active, segment_starts, cutoff_speed) -> dict:
-    """The KPI dictionary of a run.
+def kpis(t, v, x, slip, reference, active, segment_starts, cutoff_speed,
+         wheels: tuple[str, ...] = HALF) -> dict:
+    """The KPI dictionary of a run; per-wheel arrays (n, wheels), per-wheel KPIs keyed by
+    the wheels' names (dbc/wheels.py).
 
     stopping_distance_m / stopping_time_s: at the first sample below 0.1 m/s;
     slip_rms_error: RMS of slip - reference while the controller is active,
@@ -35,7 +38,7 @@ def kpis(t, v, x, slip, reference, active, segment_starts, cutoff_speed) -> dict
     for t0 in segment_starts:
         keep &= ~((t >= t0) & (t < t0 + SETTLE_TIME))
     rms = {}
-    for k, name in enumerate(("front", "rear")):
+    for k, name in enumerate(wheels):
         err = slip[keep, k] - reference[keep, k]
         rms[name] = float(np.sqrt(np.mean(err**2))) if err.size else None
     locked = (slip >= LOCK_SLIP).any(axis=1) & (v > cutoff_speed)
@@ -71,7 +74,7 @@ def trace_kpis(trace, cutoff_speed: float) -> dict:
     estimate in the trace also vehicle_speed_error_rms (speed_error_rms)."""
     active = trace.mode == 1
     result = kpis(trace.t, trace.v, trace.x, trace.slip, trace.reference, active,
-                  trace.segment_starts, cutoff_speed)
+                  trace.segment_starts, cutoff_speed, trace.wheels)
     v_est = getattr(trace, "v_est", None)
     if v_est is not None and np.isfinite(v_est).any():
         result["vehicle_speed_error_rms"] = speed_error_rms(trace.v, v_est, active)

@@ -37,6 +37,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from dbc.wheels import HALF  # noqa: E402
 from ecu.calibration import DEFAULT_CALIBRATION  # noqa: E402
 from plant.model import STOP_SPEED  # noqa: E402
 from plant.params import BAR, DEFAULT_PARAMS  # noqa: E402
@@ -48,7 +49,7 @@ SPEEDS = (30.0, 15.0, 5.0)  # m/s, Fig. 5 curves
 SPEED_STYLES = ("-", "--", ":")
 SURFACE_COLOURS = {"dry": "tab:brown", "wet": "tab:blue", "snow": "tab:cyan", "ice": "tab:purple"}
 WHEEL_COLOURS = ("tab:red", "tab:blue")  # front, rear
-WHEELS = ("front", "rear")
+WHEELS = HALF  # the half car's front and rear (dbc/wheels.py): the plots' per-wheel labels
 RUN_COLOURS = ("tab:red", "tab:orange", "tab:gray", "tab:green", "tab:purple", "tab:blue")
 DUTY_COLOURS = {"build": "tab:green", "hold": "0.75", "dump": "tab:red"}
 FAILSAFE_COLOUR = "tab:red"

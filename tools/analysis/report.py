@@ -26,8 +26,7 @@ def kpi_rows(k: dict) -> list[tuple[str, str]]:
         ("ECU", k.get("ecu", "")),
         ("stopping distance", fmt(k["stopping_distance_m"], " m")),
         ("stopping time", fmt(k["stopping_time_s"], " s")),
-        ("slip RMS error front", fmt(rms["front"])),
-        ("slip RMS error rear", fmt(rms["rear"])),
+        *((f"slip RMS error {w}", fmt(e)) for w, e in rms.items()),
         ("wheel lock above cut-off", fmt(k["wheel_lock_s"], " s")),
         ("FAILSAFE entries", fmt(k.get("failsafe_entries"))),
         ("valve fallback", fmt(k.get("plant_fallback_periods"), " periods")),
@@ -44,8 +43,7 @@ def kpi_rows(k: dict) -> list[tuple[str, str]]:
         rows.append(("slip overshoot at jumps", fmt(k["slip_overshoot_at_jumps"])))
     if k.get("optimal_slip_error_rms") is not None:  # --reference onboard
         e = k["optimal_slip_error_rms"]
-        rows.append(("optimal slip rel. RMS front", fmt(e["front"])))
-        rows.append(("optimal slip rel. RMS rear", fmt(e["rear"])))
+        rows += [(f"optimal slip rel. RMS {w}", fmt(err)) for w, err in e.items()]
     return rows
 
 
@@ -151,7 +149,7 @@ def onboard_error(trace) -> dict:
 
     active = trace.mode == 1
     out = {}
-    for k, name in enumerate(("front", "rear")):
+    for k, name in enumerate(trace.wheels):
         if not active.any():
             out[name] = None
             continue

@@ -18,10 +18,11 @@ import numpy as np
 from dbc import secoc
 from dbc.codec import Codec
 from dbc.rx import secoc_report
+from dbc.wheels import HALF, column_names
 from ecu.calibration import DEFAULT_CALIBRATION, OdafncCalibration
 from ecu.node import EcuNode
-from plant.model import PlantInputs
-from plant.node import ROW_FIELDS, PlantNode
+from plant.vehicle import released
+from plant.node import PlantNode, row_fields
 from plant.scenario import Scenario
 from tools.harness.faults import DEFAULT_BITRATE, sensor_faults
 from tools.harness.link import BusLink
@@ -62,53 +63,55 @@ class RunConfig:
 class Trace:
     """Per-period samples of a run (arrays of equal length), SI units.
 
-    duty_dump, theta_norm and observer_error default to NaN where a source has none
+    Per-wheel arrays are (n, wheels): one column per wheel in the order of `wheels`
+    (dbc/wheels.py; the half car's front and rear). duty_dump, theta_norm and observer_error default to NaN where a source has none
     (a trace rebuilt from a log without those frames); e1 and duty_hold are derived."""
 
     t: np.ndarray
     v: np.ndarray
     x: np.ndarray
-    omega: np.ndarray  # (n, 2)
-    slip: np.ndarray  # (n, 2)
-    reference: np.ndarray  # (n, 2)
-    u: np.ndarray  # (n, 2) Pa/s
-    pressure: np.ndarray  # (n, 2) Pa
-    duty_build: np.ndarray  # (n, 2)
+    omega: np.ndarray  # (n, wheels)
+    slip: np.ndarray  # (n, wheels)
+    reference: np.ndarray  # (n, wheels)
+    u: np.ndarray  # (n, wheels) Pa/s
+    pressure: np.ndarray  # (n, wheels) Pa
+    duty_build: np.ndarray  # (n, wheels)
     mode: np.ndarray  # (n,)
     surface: np.ndarray  # (n,)
     segment_starts: tuple[float, ...] = ()
     stopped: bool = False
     meta: dict = field(default_factory=dict)
-    duty_dump: np.ndarray | None = None  # (n, 2), what the plant applied (VALVE_CMD)
-    theta_norm: np.ndarray | None = None  # (n, 2) Pa/s, ||theta|| from ECU_CTRL_*, held
-    observer_error: np.ndarray | None = None  # (n, 2) e_tilde_1 of (25) from ECU_CTRL_*, held
+    duty_dump: np.ndarray | None = None  # (n, wheels), what the plant applied (VALVE_CMD)
+    theta_norm: np.ndarray | None = None  # (n, wheels) Pa/s, ||theta|| from ECU_CTRL_*, held
+    observer_error: np.ndarray | None = None  # (n, wheels) e_tilde_1 of (25) from ECU_CTRL_*
     # issue 12: the ECU's estimates (ECU_REFSPEED; NaN without an ECU) and the sensors' readings
     v_est: np.ndarray | None = None  # (n,) m/s, the reference speed
     accel_est: np.ndarray | None = None  # (n,) m/s^2, the acceleration estimate
-    omega_meas: np.ndarray | None = None  # (n, 2) rad/s, the wheel-speed sensors (WHEEL_SPEEDS)
+    omega_meas: np.ndarray | None = None  # (n, wheels) rad/s, the wheel-speed sensors
     accel_meas: np.ndarray | None = None  # (n,) m/s^2, the accelerometer (LONG_ACCEL)
     sensor_fault: np.ndarray | None = None  # (n,) ECU_DIAG.SensorFault
     # --reference onboard in simulate: the ECU's own y_m and desired slip s_hat per period
     # (ecu/*/peak_slip.py; not on the bus); `reference` is then the plant's true optimum
-    onboard_y_m: np.ndarray | None = None  # (n, 2)
-    onboard_s_hat: np.ndarray | None = None  # (n, 2)
+    onboard_y_m: np.ndarray | None = None  # (n, wheels)
+    onboard_s_hat: np.ndarray | None = None  # (n, wheels)
+    wheels: tuple[str, ...] = HALF  # the positions of the per-wheel columns (dbc/wheels.py)
 
     def __post_init__(self) -> None:
         for name in ("duty_dump", "theta_norm", "observer_error", "omega_meas"):
             if getattr(self, name) is None:
-                setattr(self, name, np.full((len(self.t), 2), np.nan))
+                setattr(self, name, np.full((len(self.t), len(self.wheels)), np.nan))
         for name in ("v_est", "accel_est", "accel_meas", "sensor_fault"):
             if getattr(self, name) is None:
                 setattr(self, name, np.full(len(self.t), np.nan))
 
     @property
     def e1(self) -> np.ndarray:
-        """(n, 2) tracking error e_1 = y_m - lambda of (25), reference minus slip."""
+        """(n, wheels) tracking error e_1 = y_m - lambda of (25), reference minus slip."""
         return self.reference - self.slip
 
     @property
     def duty_hold(self) -> np.ndarray:
-        """(n, 2) fraction of the period with both valves closed: 1 - build - dump, >= 0."""
+        """(n, wheels) fraction of the period with both valves closed: 1 - build - dump, >= 0."""
         return np.clip(1.0 - self.duty_build - self.duty_dump, 0.0, 1.0)
 
 
@@ -139,7 +142,7 @@ def run(cfg: RunConfig) -> Trace:
                       sensor_faults=sensor_faults(cfg.faults))
     ecu = None if cfg.controller in BOUNDS else EcuNode(ecu_kind(cfg), cal, codec=codec, key=key,
                                                         onboard=cfg.reference == "onboard")
-    pending = [PlantInputs((1.0, 1.0), (0.0, 0.0))] * cfg.delay_periods
+    pending = [released(len(plant.wheels))] * cfg.delay_periods
     n_max = int(round(cfg.max_time / cal.period)) + plant.cruise_periods  # max_time from t = 0
     link = BusLink(cfg.faults, cfg.seed, codec.db, cal.period, cfg.bitrate,
                    origin=plant.cruise_periods * cal.period)
@@ -162,7 +165,7 @@ def run(cfg: RunConfig) -> Trace:
             frames = link.to_plant(plant, k, frames, replies, adjust)
         if not frames:
             break
-    trace = trace_from_rows(plant.rows + [plant.final_row()], cfg, plant.stopped)
+    trace = trace_from_rows(plant.rows + [plant.final_row()], cfg, plant.stopped, plant.wheels)
     if ecu is not None and ecu.onboard:
         attach_onboard(trace, ecu.onboard_log)
     trace.meta["fallback_periods"] = plant.fallback_periods
@@ -197,13 +200,14 @@ def attach_onboard(trace: Trace, log) -> None:
     trace.onboard_s_hat = np.array([r[1] for r in rows], dtype=float)
 
 
-def trace_from_rows(rows, cfg: RunConfig, stopped: bool) -> Trace:
-    """A Trace from the plant node's rows (plant/node.py ROW_FIELDS), in memory or from a file."""
+def trace_from_rows(rows, cfg: RunConfig, stopped: bool, wheels: tuple[str, ...] = HALF) -> Trace:
+    """A Trace from the plant node's rows (plant/node.py row_fields of `wheels`), in memory or
+    from a file."""
     a = np.array(rows, dtype=float)
-    col = {name: i for i, name in enumerate(ROW_FIELDS)}
+    col = {name: i for i, name in enumerate(row_fields(wheels))}
 
     def pair(name: str) -> np.ndarray:
-        return a[:, [col[name + "_f"], col[name + "_r"]]]
+        return a[:, [col[c] for c in column_names(name, wheels)]]
 
     return Trace(t=a[:, col["t"]], v=a[:, col["v"]], x=a[:, col["x"]], omega=pair("omega"),
                  slip=pair("slip"), reference=pair("ref"), u=pair("u"), pressure=pair("p"),
@@ -213,7 +217,7 @@ def trace_from_rows(rows, cfg: RunConfig, stopped: bool) -> Trace:
                  v_est=a[:, col["v_est"]], accel_est=a[:, col["accel_est"]],
                  omega_meas=pair("omega_meas"), accel_meas=a[:, col["accel_meas"]],
                  sensor_fault=a[:, col["sensor_fault"]],
-                 segment_starts=cfg.scenario.road().starts, stopped=stopped,
+                 segment_starts=cfg.scenario.road().starts, stopped=stopped, wheels=wheels,
                  meta={"scenario": cfg.scenario.name, "controller": cfg.controller,
                        "reference": cfg.reference, "ecu": cfg.ecu,
                        "surface_names": [seg.surface.name for seg in cfg.scenario.segments],

@@ -16,6 +16,7 @@ from dbc import scaling
 from ecu.firmware.mode import ACTIVE, STANDBY
 from plant.model import SLIP_SPEED_FLOOR, STOP_SPEED
 from plant.params import BAR
+from tools.analysis.inspection.columns import WHEELS, wheel_columns
 from tools.analysis.inspection.periods import ffill, with_stop
 
 #: Reference sources tried when the scenario is known (a fixed reference is recognised directly).
@@ -33,7 +34,7 @@ def kpis_of(p: dict, axis: dict, meta: dict, warnings: list, has_ecu: bool):
     from tools.analysis.kpi import kpis
 
     none = {"stopping_distance_m": None, "stopping_time_s": None,
-            "slip_rms_error": {"front": None, "rear": None}, "wheel_lock_s": None,
+            "slip_rms_error": dict.fromkeys(WHEELS), "wheel_lock_s": None,
             "slip_overshoot_at_jumps": None}
     ident = {k: meta[k] for k in ("scenario", "controller", "reference", "ecu")}
     if axis["periods"] < 2 or np.isnan(p["v"]).all():
@@ -48,9 +49,14 @@ def kpis_of(p: dict, axis: dict, meta: dict, warnings: list, has_ecu: bool):
         i0 = int(np.flatnonzero(ok)[0])
         x += dist[i0] - x[i0]
     r = DEFAULT_PARAMS.wheel_radius
-    omega = np.column_stack((ffill(q["omega_f"]), ffill(q["omega_r"])))
+    def each(name: str, fill: float | None = None) -> np.ndarray:
+        """(n, wheels): the per-wheel columns of `name`, each held (ffill) from its last frame."""
+        return np.column_stack([ffill(q[c]) if fill is None else ffill(q[c], fill)
+                                for c in wheel_columns(name)])
+
+    omega = each("omega")
     slip = 1.0 - r * omega / np.maximum(v, SLIP_SPEED_FLOOR)[:, None]
-    reference = np.column_stack((ffill(q["ref_f"]), ffill(q["ref_r"])))
+    reference = each("ref")
     mode = np.nan_to_num(q["mode"], nan=float(STANDBY)).astype(int)  # no valid ECU_DIAG: not active
     surface = ffill(q["surface"]).astype(int)
 
@@ -60,9 +66,9 @@ def kpis_of(p: dict, axis: dict, meta: dict, warnings: list, has_ecu: bool):
         mode = np.full_like(mode, ACTIVE)
     starts = _segment_starts(q, axis, scenario)
     active = mode == ACTIVE
-    k = kpis(t, v, x, slip, reference, active, starts, DEFAULT_CALIBRATION.cutoff_speed)
+    k = kpis(t, v, x, slip, reference, active, starts, DEFAULT_CALIBRATION.cutoff_speed, WHEELS)
     if meta["reference"] == "onboard":  # the ECU's own y_m is not on the bus: nothing to compare
-        k["slip_rms_error"] = {"front": None, "rear": None}
+        k["slip_rms_error"] = dict.fromkeys(WHEELS)
         k["slip_overshoot_at_jumps"] = None
         warnings.append("no REFERENCE_SLIP in the log while the ODAFNC regulated: the ECU used "
                         "its own estimate (--reference onboard), which is not on the bus, so "
@@ -75,21 +81,17 @@ def kpis_of(p: dict, axis: dict, meta: dict, warnings: list, has_ecu: bool):
     if k["stopping_distance_m"] is None:
         warnings.append("the vehicle does not stop in the log: no stopping distance/time")
     check = _distance_check(q, x, k, axis)
-    u = np.column_stack((ffill(q["u_f"]), ffill(q["u_r"]))) * BAR
-    pressure = np.column_stack((ffill(q["pressure_f"]), ffill(q["pressure_r"]))) * BAR
+    u = each("u") * BAR
+    pressure = each("pressure") * BAR
     # de-energised valves (build open, dump closed) before the first VALVE_CMD and after it
     # timed out (the plant's receiver, dbc/rx.py); in between the last command is held
     held = q["valve_cmd_valid"][:, None] > 0
-    duty = np.where(held, np.column_stack((ffill(q["duty_build_f"], 1.0),
-                                           ffill(q["duty_build_r"], 1.0))), 1.0)
+    duty = np.where(held, each("duty_build", 1.0), 1.0)
     # the Trace's duty_dump / theta_norm / observer_error from VALVE_CMD and ECU_CTRL_*:
     # NaN before the first ECU_CTRL_*
-    dump = np.where(held, np.column_stack((ffill(q["duty_dump_f"], 0.0),
-                                           ffill(q["duty_dump_r"], 0.0))), 0.0)
-    theta_norm = np.column_stack((ffill(q["theta_norm_f"], np.nan),
-                                  ffill(q["theta_norm_r"], np.nan))) * BAR
-    obs_err = np.column_stack((ffill(q["observer_error_f"], np.nan),
-                               ffill(q["observer_error_r"], np.nan)))
+    dump = np.where(held, each("duty_dump", 0.0), 0.0)
+    theta_norm = each("theta_norm", np.nan) * BAR
+    obs_err = each("observer_error", np.nan)
     meta["arrays"] = {"t": t, "v": v, "x": x, "omega": omega, "slip": slip,
                       "reference": reference, "u": u, "pressure": pressure, "duty_build": duty,
                       "duty_dump": dump, "theta_norm": theta_norm, "observer_error": obs_err,
@@ -174,14 +176,14 @@ def _infer(q, meta, has_ecu, axis) -> None:
         meta["surface_names"] = [f"surface {i}" for i in range(n_seg)]
 
     mode = q["mode"][~np.isnan(q["mode"])]
-    build = np.concatenate((q["duty_build_f"], q["duty_build_r"]))
+    build = np.concatenate([q[c] for c in wheel_columns("duty_build")])
     build = build[~np.isnan(build)]
     if not has_ecu:
         meta["controller"] = "ideal"
     elif mode.size and not (mode == ACTIVE).any() and build.size and np.all(build > 0.999):
         meta["controller"] = "no-abs"
     elif (mode == ACTIVE).any():
-        u = np.concatenate((q["u_f"], q["u_r"], q["theta_norm_f"], q["theta_norm_r"]))
+        u = np.concatenate([q[c] for c in wheel_columns("u") + wheel_columns("theta_norm")])
         u = u[~np.isnan(u)]
         on_off = np.all((build < 1e-3) | (build > 0.999))
         # the baselines send no u / theta; bang-bang's duties are 0 or 1, threshold's

@@ -18,7 +18,7 @@ import numpy as np
 from dbc.rx import TIMEOUT_PERIODS
 from ecu.firmware.mode import STANDBY
 from plant.model import STOP_SPEED
-from tools.analysis.inspection.columns import ECU_COLUMNS, HELD, PLANT_COLUMNS
+from tools.analysis.inspection.columns import ECU_COLUMNS, HELD, PLANT_COLUMNS, wheel_columns
 
 #: The last logged speed may be this far above STOP_SPEED for the stop to be inferred, m/s.
 STOP_MARGIN = 0.05
@@ -149,7 +149,7 @@ def with_stop(p: dict, axis: dict) -> dict:
     out["t"][-1] = p["t"][-1] + period
     v_next = min(max(0.0, 2.0 * v[-1] - v[-2]), STOP_SPEED - 1e-3)
     out["v"] = np.append(v, v_next)
-    for w in ("omega_f", "omega_r"):
+    for w in wheel_columns("omega"):
         o = p[w]
         out[w][-1] = max(0.0, 2.0 * o[-1] - o[-2]) if len(o) > 1 else o[-1]
     out["mode"][-1] = STANDBY  # the plant's stop row: the ECU's last word is not logged

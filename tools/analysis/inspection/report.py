@@ -8,7 +8,7 @@ from pathlib import Path
 
 from dbc.rx import TIMEOUT_PERIODS
 from tools.analysis.inspection.analysis import Inspection
-from tools.analysis.inspection.columns import CSV_COLUMNS
+from tools.analysis.inspection.columns import CSV_COLUMNS, WHEELS, wheel_columns
 
 
 def trace(ins: Inspection):
@@ -31,7 +31,8 @@ def trace(ins: Inspection):
                  duty_build=a["duty_build"], mode=a["mode"], surface=a["surface"],
                  duty_dump=a["duty_dump"], theta_norm=a["theta_norm"],
                  observer_error=a["observer_error"],
-                 segment_starts=a["segment_starts"], stopped=a["stopped"], meta=meta)
+                 segment_starts=a["segment_starts"], stopped=a["stopped"], meta=meta,
+                 wheels=WHEELS)
 
 
 def write_plots(ins: Inspection, out_dir) -> list[Path]:
@@ -64,8 +65,8 @@ def write_csv(ins: Inspection, path) -> Path:
     p = ins.periods
     a = ins.meta.get("arrays", {})
     n = len(p.get("k", ()))
-    derived = {"x": a.get("x"), "slip_f": a["slip"][:, 0] if "slip" in a else None,
-               "slip_r": a["slip"][:, 1] if "slip" in a else None}
+    derived = {"x": a.get("x"), **{c: a["slip"][:, i] if "slip" in a else None
+                                    for i, c in enumerate(wheel_columns("slip"))}}
     path = Path(path)
     if not path.parent.is_dir():
         raise ValueError(f"--csv {path}: the folder {path.parent} does not exist")

@@ -34,6 +34,7 @@ from dbc.rx import (ACCEPTED, AUTH, CRC, DLC, FRESHNESS, REPEATED, SUSPECT, TIME
                     WRONGSEQUENCE, RxValidator)
 from dbc.secoc import Verifier
 from dbc.signals import message_signals
+from dbc.wheels import HALF, message_names, signal_names
 from ecu.calibration import BAR
 from ecu.firmware import mode as fw_modes
 from ecu.firmware.output import EcuOutput
@@ -47,7 +48,12 @@ INPUTS = (("WHEEL_SPEEDS", fw_modes.VALID_WHEEL_SPEED),
           ("REFERENCE_SLIP", fw_modes.VALID_REFERENCE),
           ("BRAKE_DEMAND", fw_modes.VALID_BRAKE_DEMAND))
 ECU_KINDS = ("fixed", "float", "bang-bang", "no-abs", "threshold")
-CTRL_FRAMES = ("ECU_CTRL_FRONT", "ECU_CTRL_REAR")
+#: The ECU's channels, one per wheel of the half car (dbc/wheels.py), and their signals.
+WHEELS = HALF
+CTRL_FRAMES = message_names("ECU_CTRL_", WHEELS)
+WHEEL_SPEEDS, REF_SLIPS = signal_names("WheelSpeed", WHEELS), signal_names("RefSlip", WHEELS)
+DIAG_SLIPS = signal_names("Slip", WHEELS)  # ECU_DIAG's slip per channel
+DUTY_BUILDS, DUTY_DUMPS = signal_names("DutyBuild", WHEELS), signal_names("DutyDump", WHEELS)
 RX_STATS = (("DlcErrors", DLC), ("CrcErrors", CRC), ("RepeatedErrors", REPEATED),
             ("SequenceErrors", WRONGSEQUENCE), ("Timeouts", TIMEOUT), ("UnknownFrames", UNKNOWN),
             ("SuspectEpisodes", SUSPECT), ("AuthErrors", AUTH), ("FreshnessErrors", FRESHNESS))
@@ -82,7 +88,7 @@ class _FloatAdapter:
         self.peak = getattr(controller, "peak", None)
         self.out = EcuOutput(controller.cal.channels)
         wheel = message_signals("WHEEL_SPEEDS")
-        self._wheel = (wheel["WheelSpeedFront"], wheel["WheelSpeedRear"])
+        self._wheel = tuple(wheel[name] for name in WHEEL_SPEEDS)
         self._speed = message_signals("ECU_REFSPEED")["VehicleSpeedEstimate"]
         self.refspeed = FloatRefSpeedRaw(controller.cal)
         if hasattr(controller, "refspeed"):  # the float ODAFNC: the estimator's probe window
@@ -90,7 +96,7 @@ class _FloatAdapter:
         else:  # a baseline cannot release a wheel for it: no probe window
             self.refspeed.est.probe_enabled = False
         ref = message_signals("REFERENCE_SLIP")
-        self._ref = (ref["RefSlipFront"], ref["RefSlipRear"])
+        self._ref = tuple(ref[name] for name in REF_SLIPS)
         self._demand = message_signals("BRAKE_DEMAND")["BrakeDemand"]
 
     def step(self, tick, wheel_raw, speed_raw, ref_raw, demand_raw, valid_mask) -> EcuOutput:
@@ -154,7 +160,7 @@ class FloatRefSpeedRaw:
 
         self.est = FloatRefSpeed(from_odafnc(cal), cal.channels)
         wheel = message_signals("WHEEL_SPEEDS")
-        self._wheel = (wheel["WheelSpeedFront"], wheel["WheelSpeedRear"])
+        self._wheel = tuple(wheel[name] for name in WHEEL_SPEEDS)
         self._accel = message_signals("LONG_ACCEL")["LongAccel"]
         self._speed = message_signals("ECU_REFSPEED")["VehicleSpeedEstimate"]
         self._accel_est = message_signals("ECU_REFSPEED")["AccelEstimate"]
@@ -183,7 +189,7 @@ class _Encoders:
 
     def __init__(self, db) -> None:
         diag = message_signals("ECU_DIAG", db)
-        self.slip = diag["SlipFront"].from_q(Q15_SHIFT), diag["SlipRear"].from_q(Q15_SHIFT)
+        self.slip = tuple(diag[name].from_q(Q15_SHIFT) for name in DIAG_SLIPS)
         self.deadline = diag["DeadlineMisses"].clamp
         self.cycle = diag["Cycle"].wrap
         self.ctrl = []
@@ -316,15 +322,15 @@ class EcuNode:
                     missing |= bits
             return [enc("ECU_DIAG", {"Mode": fw_modes.STANDBY, "FaultReason": missing,
                                      "DeadlineMisses": to.deadline(self.deadline_misses),
-                                     "Cycle": 0, "SlipFront": 0, "SlipRear": 0, "SensorFault": 0},
+                                     "Cycle": 0, **dict.fromkeys(DIAG_SLIPS, 0), "SensorFault": 0},
                         scaling=False)]
         valid = fw_modes.VALID_REFERENCE if self.onboard else 0  # onboard: y_m is the ECU's own
         for name, bits in self.inputs:
             if rx.valid(name, now):
                 valid |= bits
-        wheel = [rx.raw("WHEEL_SPEEDS", "WheelSpeedFront"), rx.raw("WHEEL_SPEEDS", "WheelSpeedRear")]
-        ref = ([0, 0] if self.onboard else
-               [rx.raw("REFERENCE_SLIP", "RefSlipFront"), rx.raw("REFERENCE_SLIP", "RefSlipRear")])
+        wheel = [rx.raw("WHEEL_SPEEDS", name) for name in WHEEL_SPEEDS]
+        ref = ([0] * len(REF_SLIPS) if self.onboard else
+               [rx.raw("REFERENCE_SLIP", name) for name in REF_SLIPS])
         # the vehicle speed: the ECU's estimate (issue 12); a sensor it finds implausible: FAILSAFE
         est = self.ctrl.refspeed
         demand = rx.raw("BRAKE_DEMAND", "BrakeDemand")
@@ -342,8 +348,9 @@ class EcuNode:
             self.failsafe_entries += 1
         self.last_mode = o.mode
         frames = [
-            enc("VALVE_CMD", {"DutyBuildFront": o.duty_build[0], "DutyDumpFront": o.duty_dump[0],
-                              "DutyBuildRear": o.duty_build[1], "DutyDumpRear": o.duty_dump[1],
+            enc("VALVE_CMD", {**{name: duty for ch in range(len(WHEELS))
+                                 for name, duty in ((DUTY_BUILDS[ch], o.duty_build[ch]),
+                                                    (DUTY_DUMPS[ch], o.duty_dump[ch]))},
                               # the plant period these inputs came from: the plant applies it then only
                               "AnswersPeriod": rx.raw("BRAKE_DEMAND", "PlantPeriod")},
                 scaling=False),
@@ -367,7 +374,7 @@ class EcuNode:
         frames.append(enc("ECU_DIAG", {
             "Mode": o.mode, "FaultReason": o.fault_reason,
             "DeadlineMisses": to.deadline(self.deadline_misses), "Cycle": to.cycle(self.tick),
-            "SlipFront": to.slip[0](o.slip_q15[0]), "SlipRear": to.slip[1](o.slip_q15[1]),
+            **{name: q15(o.slip_q15[ch]) for ch, (name, q15) in enumerate(zip(DIAG_SLIPS, to.slip))},
             "SensorFault": to.sensor_fault(o.sensor_fault)},
             scaling=False))
         self.tick += 1

@@ -48,7 +48,7 @@ DPI = 110
 SPEEDS = (30.0, 15.0, 5.0)  # m/s, Fig. 5 curves
 SPEED_STYLES = ("-", "--", ":")
 SURFACE_COLOURS = {"dry": "tab:brown", "wet": "tab:blue", "snow": "tab:cyan", "ice": "tab:purple"}
-WHEEL_COLOURS = ("tab:red", "tab:blue")  # front, rear
+WHEEL_COLOURS = ("tab:red", "tab:blue")  # one per wheel of WHEELS
 WHEELS = HALF  # the half car's front and rear (dbc/wheels.py): the plots' per-wheel labels
 RUN_COLOURS = ("tab:red", "tab:orange", "tab:gray", "tab:green", "tab:purple", "tab:blue")
 DUTY_COLOURS = {"build": "tab:green", "hold": "0.75", "dump": "tab:red"}
@@ -238,7 +238,7 @@ def _panel_speed(ax, trace):
 
 def _panel_wheels(ax, trace):
     r = DEFAULT_PARAMS.wheel_radius
-    for k in range(2):
+    for k in range(len(WHEELS)):
         ax.plot(trace.t, r * trace.omega[:, k], color=WHEEL_COLOURS[k], lw=1.2,
                 label=f"R omega, {WHEELS[k]}")
     ax.plot(trace.t, trace.v, color="k", ls="--", lw=1.0, label="vehicle speed v")
@@ -248,7 +248,7 @@ def _panel_wheels(ax, trace):
 
 
 def _panel_input(ax, trace):
-    for k in range(2):
+    for k in range(len(WHEELS)):
         ax.plot(trace.t, trace.u[:, k] / BAR, color=WHEEL_COLOURS[k], lw=1.0,
                 label=f"u, {WHEELS[k]}")
     ax.axhline(0.0, color="0.5", lw=0.6)
@@ -257,7 +257,7 @@ def _panel_input(ax, trace):
 
 
 def _panel_slip(ax, trace):
-    for k in range(2):
+    for k in range(len(WHEELS)):
         ax.plot(trace.t, trace.slip[:, k], color=WHEEL_COLOURS[k], lw=1.1,
                 label=f"slip, {WHEELS[k]}")
     ax.plot(trace.t, trace.reference[:, 0], color="tab:green", ls="--", lw=1.6,
@@ -413,7 +413,7 @@ def plot_pressure_valves(trace, path, surface_names: Sequence[str] | None = None
     names = _surface_names(trace, surface_names)
     fig, axes = plt.subplots(4, 1, figsize=(10.0, 10.0), sharex=True,
                              gridspec_kw={"height_ratios": (1.3, 1, 1.3, 1)})
-    for k in range(2):
+    for k in range(len(WHEELS)):
         ax_p, ax_d = axes[2 * k], axes[2 * k + 1]
         for i, ax in enumerate((ax_p, ax_d)):
             _mark_segments(ax, trace, names, label=(k == 0 and i == 0))
@@ -437,7 +437,7 @@ def plot_start_zoom(trace, path, t_end: float = ZOOM_END) -> Path:
     fig, axes = plt.subplots(3, 2, figsize=(11.0, 8.5), sharex=True)
     top = max(0.05, 1.3 * float(np.nanmax(np.concatenate(
         (trace.slip[sl].ravel(), trace.reference[sl].ravel())))))
-    for k in range(2):
+    for k in range(len(WHEELS)):
         ax_s, ax_p, ax_d = axes[:, k]
         for ax in axes[:, k]:
             _mark_modes(ax, trace, t_end, on_top=(ax is ax_d))
@@ -498,7 +498,7 @@ def plot_adaptation(trace, path, surface_names: Sequence[str] | None = None) -> 
         _mark_modes(ax, trace)
         _time_axis(ax, trace)
     ax = axes[0]
-    refs = [_norm_reference(trace, k) for k in range(2)]
+    refs = [_norm_reference(trace, k) for k in range(len(WHEELS))]
     if refs[0][0] is None or np.isnan(trace.theta_norm).all():
         ax.text(0.5, 0.5, "no ||theta|| in this run (no ODAFNC)", transform=ax.transAxes,
                 ha="center", va="center", color="0.3")
@@ -506,7 +506,7 @@ def plot_adaptation(trace, path, surface_names: Sequence[str] | None = None) -> 
     else:
         what = refs[0][1]
         finite = np.isfinite(trace.theta_norm[:, 0])
-        for k in range(2):
+        for k in range(len(WHEELS)):
             rel = trace.theta_norm[:, k] / refs[k][0]
             ax.plot(trace.t, rel, color=WHEEL_COLOURS[k], lw=1.3,
                     label=f"{WHEELS[k]}: {rel[finite][-1]:.5f} at the end")
@@ -515,7 +515,7 @@ def plot_adaptation(trace, path, surface_names: Sequence[str] | None = None) -> 
         ax.set_ylabel(f"||theta(t)|| / {what.split(' (')[0]} (-)")
         ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8, borderaxespad=0.0,
                   title=f"relative to {what}\n(ECU_CTRL_*, 2 bar/s steps)", title_fontsize=8)
-    for k in range(2):
+    for k in range(len(WHEELS)):
         ax = axes[1 + k]
         ax.plot(trace.t, trace.e1[:, k], color=WHEEL_COLOURS[k], lw=1.1,
                 label="tracking error e_1 = y_m - lambda")
@@ -610,13 +610,13 @@ def plot_rule_surface(trace, path) -> Path:
     im = _rule_grid(axes[0, 0], th0[0], e1c, e2c, norm, "RdBu_r", ".0f",
                     "theta(0)" + (" (both wheels)" if same0 else ", front")
                     + f"\n||theta(0)|| = {np.linalg.norm(th0[0]):.0f} bar/s")
-    for k in range(2):
+    for k in range(len(WHEELS)):
         _rule_grid(axes[0, 1 + k], th1[k], e1c, e2c, norm, "RdBu_r", ".0f",
                    f"theta_final, {WHEELS[k]}\n||theta_final|| = {np.linalg.norm(th1[k]):.0f} bar/s")
     fig.colorbar(im, ax=list(axes[0]), shrink=0.9, label="rule weight theta_i (bar/s)")
     _rule_grid(axes[1, 0], nom, e1c, e2c, norm, "RdBu_r", ".0f",
                f"nominal table of (21) (theta0_scale 1)\nnorm {n_nom:.0f} bar/s")
-    for k in range(2):
+    for k in range(len(WHEELS)):
         d = diffs[k]
         base = float(np.linalg.norm(th0[k]))
         rel = float(np.linalg.norm(d)) / (base or n_nom or 1.0)
@@ -654,7 +654,7 @@ def describe(trace, t_end: float = ZOOM_END) -> dict:
     active = trace.mode == ACTIVE
     early = t <= t_end + 1e-9
     m = trace.meta
-    for k in range(2):
+    for k in range(len(WHEELS)):
         i = int(np.argmax(np.where(early, trace.pressure[:, k], -np.inf)))
         out["peak_pressure_bar"].append(float(trace.pressure[i, k] / BAR))
         out["peak_pressure_t_s"].append(float(t[i]))
@@ -708,7 +708,7 @@ def plot_reference_speed(trace, path, surface_names: Sequence[str] | None = None
     ax.plot(trace.t, trace.v_est, color="tab:orange", lw=1.2, ls="--",
             label="ECU reference speed (ECU_REFSPEED)")
     r = DEFAULT_PARAMS.wheel_radius
-    for k in range(2):
+    for k in range(len(WHEELS)):
         ax.plot(trace.t, r * trace.omega_meas[:, k], color=WHEEL_COLOURS[k], lw=0.7, alpha=0.6,
                 label=f"R omega measured, {WHEELS[k]}")
     ax.set_ylabel("speed (m/s)")
@@ -746,7 +746,7 @@ def plot_sensors(trace, path, surface_names: Sequence[str] | None = None) -> Pat
         _mark_segments(ax, trace, names, label=(i == 0))
         _mark_modes(ax, trace)
         _time_axis(ax, trace)
-    for k in range(2):
+    for k in range(len(WHEELS)):
         ax = axes[k]
         ax.plot(trace.t, trace.omega[:, k], color="k", lw=1.2, label=f"true omega, {WHEELS[k]}")
         ax.plot(trace.t, trace.omega_meas[:, k], color=WHEEL_COLOURS[k], lw=0.8,

@@ -253,8 +253,9 @@ def k_step(surface: str, axle: int, demand: float, period: float = 0.005,
     (40 -> 20 km/h, s), locked, and the braked tyre's mean F_x / N over that interval."""
     sc = scenario(f"k-{surface}", K_INITIAL_KMH, [surface], mass_kg=mass_kg)
     plant = Plant(sc.road(), sc.vehicle_params(), period=period)
-    build = (1.0, 0.0) if axle == 0 else (0.0, 1.0)
-    dump = (0.0, 1.0) if axle == 0 else (1.0, 0.0)
+    # the half car's wheel i is axle i: build open on the braked one, dump on the others
+    build = tuple(1.0 if i == axle else 0.0 for i in range(len(plant.wheels)))
+    dump = tuple(0.0 if i == axle else 1.0 for i in range(len(plant.wheels)))
     inputs = PlantInputs(build, dump, demand)
     state = plant.initial_state(sc.v0)
     out = plant.outputs(state)

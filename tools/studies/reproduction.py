@@ -26,6 +26,7 @@ from __future__ import annotations
 
 from dataclasses import replace
 
+from dbc.wheels import HALF
 from plant.scenario import Scenario
 from tools.harness.closedloop import RunConfig, Trace, run
 from tools.analysis.kpi import trace_kpis
@@ -114,10 +115,24 @@ def _f(x, digits=3) -> str:
     return "n/a" if x is None else f"{x:.{digits}f}"
 
 
+def _per_wheel(values: dict, sep: str = " / ", fmt=_f) -> str:
+    """A per-wheel KPI ({wheel: value}, dbc/wheels.py order) as one cell: `0.016 / 0.021`."""
+    return sep.join(fmt(x) for x in values.values())
+
+
+def _wheels(reports: list[dict]) -> tuple[str, ...]:
+    """The wheel names of the reports' per-wheel KPIs (the half car's without a report)."""
+    for r in reports:
+        for k in r["runs"].values():
+            return tuple(k["slip_rms_error"])
+    return HALF
+
+
 def markdown(reports: list[dict]) -> str:
     """The tables of docs/REPRODUCTION.md for these reports (`abs-sim reproduce --markdown`)."""
+    wheels = _wheels(reports)
     out = ["| scenario | limit (ideal) m | actuator bound m | ODAFNC table m | / limit | / bound | "
-           "ODAFNC optimizer m | / bound | RMS front/rear | lock s | gap to the bound m |",
+           f"ODAFNC optimizer m | / bound | RMS {'/'.join(wheels)} | lock s | gap to the bound m |",
            "|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in reports:
         k, ko = r["runs"]["odafnc/table"], r["runs"]["odafnc/optimizer"]
@@ -125,18 +140,18 @@ def markdown(reports: list[dict]) -> str:
         out.append(f"| {r['scenario']} | {r['limit_m']:.2f} | {r['actuator_bound_m']:.2f} | "
                    f"{k['stopping_distance_m']:.2f} | {r['odafnc_ratio_to_limit']:.3f} | "
                    f"{r['odafnc_ratio_to_actuator_bound']:.3f} | {ko['stopping_distance_m']:.2f} | "
-                   f"{r['odafnc_optimizer_ratio_to_actuator_bound']:.3f} | {_f(rms['front'])} / "
-                   f"{_f(rms['rear'])} | {_f(k['wheel_lock_s'])} | {r['gap_to_actuator_bound_m']:+.2f} |")
+                   f"{r['odafnc_optimizer_ratio_to_actuator_bound']:.3f} | {_per_wheel(rms)} | "
+                   f"{_f(k['wheel_lock_s'])} | {r['gap_to_actuator_bound_m']:+.2f} |")
     for r in reports:
         reach = " / ".join(_f(t) for t in r["first_reach_s"])
         bound_reach = " / ".join(_f(t) for t in r["actuator_first_reach_s"])
-        out += ["", f"**{r['scenario']}**: runs (slip first at the reference, front / rear: "
+        out += ["", f"**{r['scenario']}**: runs (slip first at the reference, {' / '.join(wheels)}: "
                 f"ODAFNC {reach} s, ideal-actuator {bound_reach} s)", "",
-                "| run | distance m | time s | RMS front | RMS rear | lock s |", "|---|---|---|---|---|---|"]
+                "| run | distance m | time s | " + " | ".join(f"RMS {w}" for w in wheels) + " | lock s |",
+                "|---|---|---|" + "---|" * len(wheels) + "---|"]
         for name, k in r["runs"].items():
-            rms = k["slip_rms_error"]
             out.append(f"| {name} | {_f(k['stopping_distance_m'])} | {_f(k['stopping_time_s'])} | "
-                       f"{_f(rms['front'])} | {_f(rms['rear'])} | {_f(k['wheel_lock_s'])} |")
+                       f"{_per_wheel(k['slip_rms_error'], ' | ')} | {_f(k['wheel_lock_s'])} |")
         out += ["", "| part | how it is measured | m |", "|---|---|---|"]
         for part in PARTS:
             label, how = PART_TEXT[part]
@@ -157,6 +172,7 @@ def text(reports: list[dict]) -> str:
     from tools.analysis.tables import render, table
 
     items = []
+    wheels = _wheels(reports)
     for r in reports:
         reach = "/".join(_f(t) for t in r["first_reach_s"])
         items.append(f"scenario {r['scenario']}: tyre-only limit (ideal) {r['limit_m']:.2f} m, actuator "
@@ -164,12 +180,12 @@ def text(reports: list[dict]) -> str:
                      f"{r['odafnc_ratio_to_limit']:.3f}, ODAFNC/actuator bound "
                      f"{r['odafnc_ratio_to_actuator_bound']:.3f} (optimizer reference "
                      f"{r['odafnc_optimizer_ratio_to_actuator_bound']:.3f}); the slip first reaches the "
-                     f"reference at {reach} s (front/rear)")
+                     f"reference at {reach} s ({'/'.join(wheels)})")
         rows = [(name, _f(k["stopping_distance_m"]), _f(k["stopping_time_s"]),
-                 _f(k["slip_rms_error"]["front"]), _f(k["slip_rms_error"]["rear"]),
-                 _f(k["wheel_lock_s"])) for name, k in r["runs"].items()]
-        items.append(Padding(table(("run", "distance m", "time s", "RMS front", "RMS rear", "lock s"),
-                                   rows), (0, 0, 0, 2)))
+                 *map(_f, k["slip_rms_error"].values()), _f(k["wheel_lock_s"]))
+                for name, k in r["runs"].items()]
+        items.append(Padding(table(("run", "distance m", "time s", *(f"RMS {w}" for w in wheels),
+                                    "lock s"), rows), (0, 0, 0, 2)))
         items.append("  gap to the limit: " + ", ".join(f"{k[:-2]} {v:+.2f} m" for k, v in r["gap"].items())
                      + f"; total {r['gap_to_limit_m']:+.2f} m, of which "
                      f"{r['gap_to_actuator_bound_m']:+.2f} m to the actuator bound")
@@ -244,8 +260,7 @@ def ablation_rows(scenario: Scenario | None = None, ecu: str = "fixed",
             rows.append({"car": car, "ecu": name, "stopping_distance_m": d,
                          "bound": bound_kind, "bound_m": bound,
                          "ratio_to_bound": d / bound if d is not None else None,
-                         "slip_rms_front": k["slip_rms_error"]["front"],
-                         "slip_rms_rear": k["slip_rms_error"]["rear"],
+                         **{f"slip_rms_{w}": e for w, e in k["slip_rms_error"].items()},
                          "wheel_lock_s": k["wheel_lock_s"], "theta_max_over_table": th})
     return rows
 
@@ -255,12 +270,15 @@ def ablation_markdown(rows: list[dict]) -> str:
     def f(x, fmt):
         return "-" if x is None else format(x, fmt)
 
-    lines = ["| car | ECU | stop (m) | / bound | slip RMS front | rear | lock (s) | max ||theta||/||table|| |",
-             "|---|---|---|---|---|---|---|---|"]
+    wheels = tuple(key[len("slip_rms_"):] for key in rows[0] if key.startswith("slip_rms_")) \
+        if rows else HALF
+    lines = ["| car | ECU | stop (m) | / bound | slip RMS " + " | ".join(wheels)
+             + " | lock (s) | max ||theta||/||table|| |",
+             "|---|---|---|---|" + "---|" * len(wheels) + "---|---|"]
     for r in rows:
+        rms = " | ".join(f(r[f"slip_rms_{w}"], ".4f") for w in wheels)
         lines.append(f"| {r['car']} | {r['ecu']} | {f(r['stopping_distance_m'], '.2f')} | "
-                     f"{f(r['ratio_to_bound'], '.3f')} | {f(r['slip_rms_front'], '.4f')} | "
-                     f"{f(r['slip_rms_rear'], '.4f')} | {r['wheel_lock_s']:.2f} | "
+                     f"{f(r['ratio_to_bound'], '.3f')} | {rms} | {r['wheel_lock_s']:.2f} | "
                      f"{f(r['theta_max_over_table'], '.3f')} |")
     return "\n".join(lines)
 
@@ -304,8 +322,9 @@ def onboard_markdown(rows: list[dict]) -> str:
     def f(x, fmt):
         return "-" if x is None else format(x, fmt)
 
+    wheels = tuple(rows[0]["estimate_error_rms"]) if rows else HALF
     lines = ["| scenario | onboard (m) | / bound | lock (s) | table (m) | / bound | optimizer (m) "
-             "| / bound | bound (m) | s_hat error RMS front / rear |",
+             f"| / bound | bound (m) | s_hat error RMS {' / '.join(wheels)} |",
              "|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         e = r["estimate_error_rms"]
@@ -313,5 +332,5 @@ def onboard_markdown(rows: list[dict]) -> str:
                      f"| {r['onboard_lock_s']:.2f} | {f(r['table_m'], '.2f')} | "
                      f"{f(r['table_ratio'], '.3f')} | {f(r['optimizer_m'], '.2f')} | "
                      f"{f(r['optimizer_ratio'], '.3f')} | {f(r['bound_m'], '.2f')} | "
-                     f"{f(e['front'], '.2f')} / {f(e['rear'], '.2f')} |")
+                     f"{_per_wheel(e, fmt=lambda x: f(x, '.2f'))} |")
     return "\n".join(lines)

@@ -64,8 +64,9 @@ class Trace:
     """Per-period samples of a run (arrays of equal length), SI units.
 
     Per-wheel arrays are (n, wheels): one column per wheel in the order of `wheels`
-    (dbc/wheels.py; the half car's front and rear). duty_dump, theta_norm and observer_error default to NaN where a source has none
-    (a trace rebuilt from a log without those frames); e1 and duty_hold are derived."""
+    (dbc/wheels.py; the half car's front and rear). duty_dump, theta_norm and
+    observer_error default to NaN where a source has none (a trace rebuilt from a log
+    without those frames); e1 and duty_hold are derived."""
 
     t: np.ndarray
     v: np.ndarray

@@ -195,7 +195,8 @@ def _infer(q, meta, has_ecu, axis) -> None:
     # is a surface's table slip (a one-surface road under `table` looks the same)
     from plant.surfaces import SURFACES
 
-    ref = q["ref_f"][~np.isnan(q["ref_f"])]
+    first = q[wheel_columns("ref")[0]]  # the road observer gives every wheel the same y_m
+    ref = first[~np.isnan(first)]
     if not ref.size and meta["controller"] == "odafnc":  # the plant sends no road observer's
         meta["reference"] = "onboard"  # REFERENCE_SLIP only with --reference onboard
         return
@@ -222,7 +223,7 @@ def _match_reference(q, scenario, axis) -> str:
     from plant.road_observer import ReferenceSlip
 
     n = axis["periods"]
-    t, v, ref = q["t"][:n], q["v"][:n], q["ref_f"][:n]
+    t, v, ref = q["t"][:n], q["v"][:n], q[wheel_columns("ref")[0]][:n]
     # the optimizer's optimum moves fast with the speed near standstill, where the logged
     # (quantised) speed is too coarse: compare above REFERENCE_MIN_SPEED
     ok = ~np.isnan(ref) & ~np.isnan(v) & (np.nan_to_num(v) >= REFERENCE_MIN_SPEED)

@@ -327,7 +327,8 @@ class PlantNode:
         """The sample after the last period (the stop)."""
         o = self.out
         n = len(self.wheels)
-        ref = 3 + 2 * n  # the row's reference columns (row_fields): held from the last period
+        # the reference columns held from the last period
+        ref = row_fields(self.wheels).index(column_names("ref", self.wheels)[0])
         return (o.t, o.v, o.x, *o.omega, *o.slip, *self.rows[-1][ref:ref + n], *(0.0,) * n,
                 *o.pressure, *(1.0,) * n, 0, o.surface_index, *(0.0,) * n, *self.theta_norm,
                 *self.observer_error, *self._estimates())

@@ -39,9 +39,8 @@ import random
 from dataclasses import dataclass
 from typing import Protocol
 
+from dbc.wheels import HALF
 from plant.params import GRAVITY
-
-WHEELS = ("front", "rear")
 
 
 @dataclass(frozen=True)
@@ -155,17 +154,20 @@ class Accelerometer:
 
 
 class Sensors:
-    """Both wheel-speed sensors and the accelerometer of one run, with their faults."""
+    """One wheel-speed sensor per wheel and the accelerometer of one run, with their faults."""
 
-    def __init__(self, params: SensorParams, radius: float, omega0: tuple[float, float],
-                 grade: float, period: float, faults: tuple[SensorFault, ...] = ()) -> None:
+    def __init__(self, params: SensorParams, radius: float, omega0: tuple[float, ...],
+                 grade: float, period: float, faults: tuple[SensorFault, ...] = (),
+                 wheels: tuple[str, ...] = HALF) -> None:
+        """`omega0` and `wheels` (dbc/wheels.py positions, which seed the noise streams):
+        one entry per wheel."""
         self.params = params
         self.period = period
         self.faults = tuple(faults)
         self._pending = list(self.faults)
-        streams = [random.Random(f"{params.seed}:{name}") for name in ("front", "rear", "accel")]
-        self.wheels = [WheelSensor(params, radius, omega0[i], streams[i]) for i in (0, 1)]
-        self.accel = Accelerometer(params, grade, period, streams[2])
+        streams = [random.Random(f"{params.seed}:{name}") for name in wheels + ("accel",)]
+        self.wheels = [WheelSensor(params, radius, w0, rng) for w0, rng in zip(omega0, streams)]
+        self.accel = Accelerometer(params, grade, period, streams[-1])
         self.omega = tuple(omega0)
         self.long_accel = self.accel.value
 
@@ -181,5 +183,6 @@ class Sensors:
     def advance(self, t0: float, omega0, omega1, v0: float, v1: float) -> None:
         """The plant went from (omega0, v0) at t0 to (omega1, v1) one period later."""
         self._start_faults(t0)
-        self.omega = tuple(self.wheels[i].advance(t0, self.period, omega0[i], omega1[i]) for i in (0, 1))
+        self.omega = tuple(sensor.advance(t0, self.period, w0, w1)
+                           for sensor, w0, w1 in zip(self.wheels, omega0, omega1))
         self.long_accel = self.accel.advance((v1 - v0) / self.period)

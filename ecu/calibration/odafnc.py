@@ -17,6 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from dbc import wheels
 from ecu.calibration.table import param, positive
 
 BAR = 1.0e5  # Pa
@@ -38,8 +39,9 @@ class OdafncCalibration:
         fixed="the ECU period is the PWM period and the DBC cycle time (5 ms, dbc/abs.dbc); the "
               "plant runs on it too")
     channels: int = param(
-        2, "1", "wheels (brake channels) controlled", "the paper's half vehicle",
-        fixed="the node and the DBC carry two wheels (the paper's half vehicle)")
+        len(wheels.HALF), "1", "wheels (brake channels) controlled, one per position of "
+        "dbc/wheels.py", "the paper's half vehicle",
+        fixed="the node and the DBC carry the half vehicle's wheels (dbc/wheels.py HALF)")
     omega_c: float = positive(
         60.0, "rad/s", "double pole of the tracking dynamics, K_c of (21)",
         "(21): s^2 + k1 s + k2 = (s + omega_c)^2; 25..60 tried on `paper`, 60 lowest RMS",

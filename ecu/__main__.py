@@ -26,7 +26,8 @@ from dbc.bus import BusError, close_bus, frame_receiver, open_bus, send_frames
 from dbc.rx import secoc_report, wrong_key
 from dbc.secoc import KeyFileError
 from ecu.calibration import DEFAULT_CALIBRATION
-from ecu.node import ECU_KINDS, TRIGGER, EcuNode
+from ecu import registry
+from ecu.node import TRIGGER, EcuNode
 from ecu.settings import apply_settings
 from tools.harness.faults import FaultError, node_faults
 from tools.harness.link import BusLink, EcuPort
@@ -37,8 +38,10 @@ from tools.harness.proc import (OneLineParser, add_bus_arguments, add_key_argume
 def parse(argv):
     p = OneLineParser(prog="python -m ecu", description=__doc__.splitlines()[0])
     add_bus_arguments(p)
-    p.add_argument("--ecu", choices=ECU_KINDS, default="fixed",
-                   help="fixed (firmware), float (reference), or a baseline")
+    p.add_argument("--ecu", choices=registry.names(), default="fixed",
+                   help="the controller, any registered one (ecu/registry.py): fixed (the "
+                        "firmware ODAFNC), float (its float64 reference), a baseline or an "
+                        "installed plug-in's name")
     p.add_argument("--mode", choices=("lockstep", "realtime"), default="lockstep",
                    help="lockstep: a cycle per WHEEL_SPEEDS (default); realtime: its own period clock")
     p.add_argument("--period", type=positive_number, default=DEFAULT_CALIBRATION.period,
@@ -136,14 +139,14 @@ def main(argv=None) -> int:
     try:
         args.fault = node_faults(args.fault, args.mode)
         key = node_key(args, "ecu")  # the key before the bus (bad options are reported first)
+        node = EcuNode(args.ecu, cal, key=key, onboard=args.onboard)  # a plug-in may not load
         bus = open_bus(args.interface, args.channel, args.bitrate)
-    except (KeyFileError, FaultError, BusError) as exc:
+    except (KeyFileError, FaultError, BusError, registry.RegistryError) as exc:
         print(f"ecu: {exc}", file=sys.stderr)
         return 2
     stop = stop_flag()
     if args.ready:
         open(args.ready, "w").close()
-    node = EcuNode(args.ecu, cal, key=key, onboard=args.onboard)
     sent: dict[str, int] = {}
     try:
         stats = run(args, bus, node, stop, sent)

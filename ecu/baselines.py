@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 from ecu.floatref import mode as modes
 from ecu.calibration import DEFAULT_CALIBRATION, OdafncCalibration
-from ecu.floatref.controller import EcuInputs, EcuOutputs
+from ecu.contract import EcuInputs, EcuOutputs
 from ecu.floatref.slip import slips
 
 

@@ -13,9 +13,11 @@ ECU_DIAG last, which closes the cycle. Before every input has arrived once
 (power-up) only ECU_DIAG goes out, STANDBY with the missing inputs as its
 fault reason: no valve command, so the plant's valves stay de-energised.
 
-The vehicle speed of every controller is the ECU's own estimate (issue 12):
-each cycle the controller's `refspeed` (the firmware's ecu/firmware/refspeed.py
-for `fixed`, its float twin for the float controllers) is stepped on the
+The controller is any registered one (ecu/registry.py), built by name and
+run through the contract of ecu/contract.py. The vehicle speed of every
+controller is the ECU's own estimate: each cycle the estimator the
+controller owns (`refspeed`: the firmware's ecu/firmware/refspeed.py for
+`fixed`, its float twin for the float controllers) is stepped on the
 wheel speeds and LONG_ACCEL, and its v_ref_raw is the controller's speed. A
 wheel-speed sensor it finds implausible clears the wheel-speed valid bit:
 FAILSAFE (plain braking, the documented fallback), ECU_DIAG.SensorFault
@@ -23,7 +25,7 @@ names it; a stuck accelerometer only degrades the estimate (SensorFault 4).
 ECU_REFSPEED carries the estimate every cycle, before ECU_DIAG.
 
 Every controller returns the firmware's raw record (EcuOutput, Q formats);
-the float ones are quantised into it once (`quantise`). The record goes into
+the float ones are quantised into it once (ecu/contract.py). The record goes into
 the frames by integer conversions built from the DBC (dbc/signals.py): no
 scale factor is typed here (tests/test_scaling.py).
 """
@@ -34,10 +36,10 @@ from dbc.rx import (ACCEPTED, AUTH, CRC, DLC, FRESHNESS, REPEATED, SUSPECT, TIME
                     WRONGSEQUENCE, RxValidator)
 from dbc.secoc import Verifier
 from dbc.signals import message_signals
-from ecu.calibration import BAR
+from ecu import registry
+from ecu.contract import Controller, ControllerInputs
 from ecu.firmware import mode as fw_modes
-from ecu.firmware.output import EcuOutput
-from ecu.firmware.qformat import DUTY_FULL, Q8, Q8_SHIFT, Q15, Q15_SHIFT
+from ecu.firmware.qformat import Q8_SHIFT, Q15_SHIFT
 
 TRIGGER = "WHEEL_SPEEDS"
 #: The ECU's inputs and their valid bits; ready() needs every one (issue 12: the
@@ -46,136 +48,12 @@ INPUTS = (("WHEEL_SPEEDS", fw_modes.VALID_WHEEL_SPEED),
           ("LONG_ACCEL", fw_modes.VALID_ACCEL),
           ("REFERENCE_SLIP", fw_modes.VALID_REFERENCE),
           ("BRAKE_DEMAND", fw_modes.VALID_BRAKE_DEMAND))
-ECU_KINDS = ("fixed", "float", "bang-bang", "no-abs", "threshold")
+#: The registered controllers' names (ecu/registry.py: the built-ins, then installed plug-ins).
+ECU_KINDS = registry.names()
 CTRL_FRAMES = ("ECU_CTRL_FRONT", "ECU_CTRL_REAR")
 RX_STATS = (("DlcErrors", DLC), ("CrcErrors", CRC), ("RepeatedErrors", REPEATED),
             ("SequenceErrors", WRONGSEQUENCE), ("Timeouts", TIMEOUT), ("UnknownFrames", UNKNOWN),
             ("SuspectEpisodes", SUSPECT), ("AuthErrors", AUTH), ("FreshnessErrors", FRESHNESS))
-
-
-def _q(x: float, one: int) -> int:
-    """x in units of 1/one, rounded (the float controllers' one quantisation)."""
-    return round(x * one)
-
-
-def quantise(out, rec: EcuOutput, fault_reason: int) -> EcuOutput:
-    """A float controller's EcuOutputs (SI) into the firmware's raw record `rec`, once."""
-    for ch in range(len(rec.duty_build)):
-        rec.duty_build[ch] = min(DUTY_FULL, max(0, _q(out.duty_build[ch], DUTY_FULL)))
-        rec.duty_dump[ch] = min(DUTY_FULL, max(0, _q(out.duty_dump[ch], DUTY_FULL)))
-        rec.slip_q15[ch] = _q(out.slip[ch], Q15)
-        rec.u_q8[ch] = _q(out.u[ch] / BAR, Q8)
-        rec.theta_norm_q8[ch] = _q(out.theta_norm[ch] / BAR, Q8)
-        rec.observer_error_q15[ch] = _q(out.observer_error[ch], Q15)
-        rec.p_hat_q8[ch] = _q(out.p_hat[ch] / BAR, Q8)
-    rec.mode = out.mode
-    rec.fault_reason = fault_reason
-    return rec
-
-
-class _FloatAdapter:
-    """Float controllers (reference ODAFNC, baselines) behind the raw interface: inputs
-    decoded by the DBC's scales, outputs quantised once into the firmware's record."""
-
-    def __init__(self, controller) -> None:
-        self.ctrl = controller
-        self.peak = getattr(controller, "peak", None)
-        self.out = EcuOutput(controller.cal.channels)
-        wheel = message_signals("WHEEL_SPEEDS")
-        self._wheel = (wheel["WheelSpeedFront"], wheel["WheelSpeedRear"])
-        self._speed = message_signals("ECU_REFSPEED")["VehicleSpeedEstimate"]
-        self.refspeed = FloatRefSpeedRaw(controller.cal)
-        if hasattr(controller, "refspeed"):  # the float ODAFNC: the estimator's probe window
-            controller.refspeed = self.refspeed.est
-        else:  # a baseline cannot release a wheel for it: no probe window
-            self.refspeed.est.probe_enabled = False
-        ref = message_signals("REFERENCE_SLIP")
-        self._ref = (ref["RefSlipFront"], ref["RefSlipRear"])
-        self._demand = message_signals("BRAKE_DEMAND")["BrakeDemand"]
-
-    def step(self, tick, wheel_raw, speed_raw, ref_raw, demand_raw, valid_mask) -> EcuOutput:
-        """One cycle on raw inputs; the (reused) raw record."""
-        from ecu.floatref.controller import EcuInputs
-
-        out = self.ctrl.step(EcuInputs(
-            tuple(s.to_phys(w) for s, w in zip(self._wheel, wheel_raw)),
-            self._speed.to_phys(speed_raw),
-            tuple(s.to_phys(r) for s, r in zip(self._ref, ref_raw)),
-            self._demand.to_phys(demand_raw),
-            valid_mask == fw_modes.VALID_ALL,
-            self.refspeed.est.force_decel))  # the tyres' deceleration for the onboard y_m
-        reason = 0 if valid_mask == fw_modes.VALID_ALL else fw_modes.fault_reason(valid_mask)
-        self.out.tick = tick
-        return quantise(out, self.out, reason)
-
-    def theta_si(self) -> list:
-        """theta per channel, Pa/s (the float ODAFNC's own values)."""
-        return [[float(x) for x in row] for row in self.ctrl.theta]
-
-    def onboard_reference(self) -> tuple:
-        """(y_m, s_hat) per channel of the onboard estimator (ecu/floatref/peak_slip.py)."""
-        return tuple(self.peak.y_m), tuple(self.peak.s_hat)
-
-
-class _FixedAdapter:
-    """The firmware: its record goes to the frames as it is."""
-
-    def __init__(self, cal, onboard: bool = False) -> None:
-        from ecu.firmware.calibration_q import derive, derive_peak
-        from ecu.firmware.controller import FixedOdafnc
-
-        from ecu.refspeed_calibration import derive as derive_refspeed, from_odafnc
-
-        self.fw = FixedOdafnc(derive(cal), derive_refspeed(from_odafnc(cal)),
-                              peak=derive_peak(cal) if onboard else None)
-        self.refspeed = self.fw.refspeed
-
-    def step(self, tick, wheel_raw, speed_raw, ref_raw, demand_raw, valid_mask) -> EcuOutput:
-        """One firmware step; its (reused) raw record."""
-        return self.fw.step(tick, wheel_raw, speed_raw, ref_raw, demand_raw, valid_mask)
-
-    def theta_si(self) -> list:
-        """theta per channel, Pa/s: the firmware's Q8 bar/s times BAR / Q8."""
-        return [[int(x) * BAR / Q8 for x in row] for row in self.fw.theta]
-
-    def onboard_reference(self) -> tuple:
-        """(y_m, s_hat) per channel of the onboard estimator (ecu/firmware/peak_slip.py)."""
-        peak = self.fw.peak
-        return tuple(y / Q15 for y in peak.y_m_q15), tuple(s / Q15 for s in peak.s_hat_q15)
-
-
-class FloatRefSpeedRaw:
-    """The float reference-speed estimator (ecu/floatref/refspeed.py) behind the firmware's raw
-    interface: raw inputs decoded by the DBC's scales, the estimate rounded to raw once."""
-
-    def __init__(self, cal) -> None:
-        from ecu.floatref.refspeed import FloatRefSpeed
-        from ecu.refspeed_calibration import from_odafnc
-
-        self.est = FloatRefSpeed(from_odafnc(cal), cal.channels)
-        wheel = message_signals("WHEEL_SPEEDS")
-        self._wheel = (wheel["WheelSpeedFront"], wheel["WheelSpeedRear"])
-        self._accel = message_signals("LONG_ACCEL")["LongAccel"]
-        self._speed = message_signals("ECU_REFSPEED")["VehicleSpeedEstimate"]
-        self._accel_est = message_signals("ECU_REFSPEED")["AccelEstimate"]
-        self.v_ref_raw = self.accel_raw = self.decel_raw = self.fault = 0
-
-    def step(self, wheel_raw, accel_raw: int, wheel_valid: bool, accel_valid: bool,
-             regulating: bool = True, released: bool = False) -> int:
-        """One period; the estimate in raw 0.01 m/s."""
-        e = self.est
-        e.step(tuple(s.to_phys(w) for s, w in zip(self._wheel, wheel_raw)),
-               self._accel.to_phys(accel_raw), wheel_valid, accel_valid, accel_raw, regulating,
-               released)
-        self.v_ref_raw = self._speed.to_raw(e.v_ref)
-        self.accel_raw = self._accel_est.to_raw(e.accel_hat)
-        self.decel_raw = -self.accel_raw
-        self.fault = e.fault
-        return self.v_ref_raw
-
-    def wheels_failed(self) -> bool:
-        """True once a wheel-speed sensor has been found implausible (latched)."""
-        return self.est.wheels_failed()
 
 
 class _Encoders:
@@ -200,45 +78,29 @@ class _Encoders:
         self.stats = tuple((name, stats[name].clamp, reason) for name, reason in RX_STATS)
 
 
-def make_controller(kind: str, cal, onboard: bool = False):
-    """The controller behind the node for --ecu / --controller; `onboard`: the ODAFNC's y_m
-    from its onboard optimal-slip estimator (the baselines ignore it)."""
-    if kind == "fixed":
-        return _FixedAdapter(cal, onboard)
-    if kind == "float":
-        from ecu.floatref.controller import FloatOdafnc
-
-        return _FloatAdapter(FloatOdafnc(cal, onboard=onboard))
-    if kind == "bang-bang":
-        from ecu.baselines import BangBang
-
-        return _FloatAdapter(BangBang(cal))
-    if kind == "threshold":
-        from ecu.baselines import ThresholdAbs
-
-        return _FloatAdapter(ThresholdAbs(cal))
-    if kind == "no-abs":
-        from ecu.baselines import NoAbs
-
-        return _FloatAdapter(NoAbs(cal))
-    raise ValueError(f"unknown ECU kind {kind!r} (one of {', '.join(ECU_KINDS)})")
+def make_controller(kind: str, cal, onboard: bool = False) -> Controller:
+    """The registered controller `kind` (ecu/registry.py) for calibration `cal`; `onboard`: its
+    own optimal-slip estimate, for a controller that declares one (the others ignore it)."""
+    return registry.spec(kind).build(cal, onboard)
 
 
 class EcuNode:
     """Validation, controller cycle and transmission of one ECU."""
 
-    THETA_KINDS = ("fixed", "float")  # the ODAFNC kinds: they have rule weights theta
-
     def __init__(self, kind: str, cal, codec: Codec | None = None, key: bytes | None = None,
                  onboard: bool = False) -> None:
         """`key`: the run's SecOC key (its frames secured, its inputs verified); None: SecOC
-        off. A given `codec` must have been made with the same key. `onboard` (--reference
-        onboard): the ODAFNC estimates its own y_m and reads no REFERENCE_SLIP."""
+        off. A given `codec` must have been made with the same key. `kind`: a registered
+        controller's name (ecu/registry.py; RegistryError if unknown). `onboard` (--reference
+        onboard): a controller that declares it estimates its own y_m and reads no
+        REFERENCE_SLIP."""
         self.codec = codec or Codec(key=key)
         self.rx = RxValidator(self.codec.db, "ECU", Verifier(key) if key is not None else None)
-        self.onboard = onboard and kind in self.THETA_KINDS
+        self.spec = registry.spec(kind)
+        self.onboard = onboard and self.spec.onboard_reference
         self.inputs = tuple(i for i in INPUTS if not (self.onboard and i[0] == "REFERENCE_SLIP"))
-        self.ctrl = make_controller(kind, cal, self.onboard)
+        self.ctrl = self.spec.build(cal, self.onboard)
+        self.ctrl_inputs = ControllerInputs(cal.channels)  # the controller's inputs, rewritten per cycle
         self.onboard_log: list = []  # onboard: ([y_m], [s_hat]) per channel of every cycle
         self.encoders = _Encoders(self.codec.db)
         self.channels = cal.channels
@@ -255,8 +117,8 @@ class EcuNode:
         self.theta_initial = self.theta_si()
 
     def theta_si(self) -> list | None:
-        """The ODAFNC's rule weights theta per channel now (Pa/s), None for other controllers."""
-        return self.ctrl.theta_si() if self.kind in self.THETA_KINDS else None
+        """The rule weights theta per channel now (Pa/s), None for a controller without them."""
+        return self.ctrl.theta_si() if self.spec.has_theta else None
 
     def receive(self, frame_id: int, data: bytes, now: float | None = None,
                 lockstep: bool = True) -> list:
@@ -326,14 +188,19 @@ class EcuNode:
         ref = ([0, 0] if self.onboard else
                [rx.raw("REFERENCE_SLIP", "RefSlipFront"), rx.raw("REFERENCE_SLIP", "RefSlipRear")])
         # the vehicle speed: the ECU's estimate (issue 12); a sensor it finds implausible: FAILSAFE
-        est = self.ctrl.refspeed
+        est = self.ctrl.refspeed  # the controller's own estimator (ecu/contract.py)
         demand = rx.raw("BRAKE_DEMAND", "BrakeDemand")
+        accel = rx.raw("LONG_ACCEL", "LongAccel")
         released = bool(valid & fw_modes.VALID_BRAKE_DEMAND) and demand < self.min_demand_raw
-        est.step(wheel, rx.raw("LONG_ACCEL", "LongAccel"), bool(valid & fw_modes.VALID_WHEEL_SPEED),
+        est.step(wheel, accel, bool(valid & fw_modes.VALID_WHEEL_SPEED),
                  bool(valid & fw_modes.VALID_ACCEL), self.last_mode == fw_modes.ACTIVE, released)
         if est.wheels_failed():
             valid &= ~fw_modes.VALID_WHEEL_SPEED
-        o = self.ctrl.step(self.tick, wheel, est.v_ref_raw, ref, demand, valid)
+        inp = self.ctrl_inputs
+        inp.tick, inp.wheel_raw, inp.accel_raw, inp.v_ref_raw = (
+            self.tick, wheel, accel, est.v_ref_raw)
+        inp.ref_raw, inp.demand_raw, inp.valid = ref, demand, valid
+        o = self.ctrl.step(inp)
         o.v_ref_raw, o.accel_ref_raw, o.sensor_fault = est.v_ref_raw, est.accel_raw, est.fault
         if self.onboard:
             y_m, s_hat = self.ctrl.onboard_reference()

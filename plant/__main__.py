@@ -30,6 +30,7 @@ from dbc.codec import Codec
 from dbc.rx import secoc_report, wrong_key
 from dbc.secoc import KeyFileError
 from dbc.rx import TIMEOUT_PERIODS
+from plant.bounds import make_bound
 from plant.node import PlantNode
 from plant.scenario import ScenarioError, load_scenario
 from tools.harness.faults import FaultError, node_faults, sensor_faults
@@ -127,8 +128,9 @@ def run(args, bus, key: bytes | None = None) -> dict:
         args.period = codec.by_name["WHEEL_SPEEDS"].cycle_time / 1000.0
     # lockstep: a command only in the period it answers; realtime: the reply arrives a period
     # late at worst, so a command answering one of the last TIMEOUT_PERIODS periods is applied
-    node = PlantNode(load_scenario(args.scenario), args.reference, args.period, ideal=args.ideal,
-                     codec=codec, actuator=args.ideal_actuator, key=key,
+    bound = "ideal" if args.ideal else "ideal-actuator" if args.ideal_actuator else None
+    node = PlantNode(load_scenario(args.scenario), args.reference, args.period,
+                     bound=make_bound(bound) if bound else None, codec=codec, key=key,
                      answer_age=0 if args.mode == "lockstep" else TIMEOUT_PERIODS,
                      sensor_faults=sensor_faults(args.fault))
     end_id = codec.by_name[END_OF_CYCLE].frame_id

@@ -21,13 +21,12 @@ PLANT_TRUTH_B goes out (its unsigned SimTime and Distance count from the
 brake application at t = 0). The plant's dynamics start at t = 0 with the
 driver's full demand.
 
-`ideal` and `actuator` are the two bounds, run without an ECU: `ideal` puts
-both wheels on the reference slip from t = 0 (the tyre-only limit);
-`actuator` (`--controller ideal-actuator`) gives every wheel full build
-from the real valves and hydraulics until its slip first reaches the
-reference, and ideal tracking (prescribed slip) from that period on. With
-`lock_below` (the ECU's cut-off speed) a tracking wheel is locked below it,
-as the ECU's hand-back to plain braking does.
+A bound (plant/bounds.py: `ideal`, `ideal-actuator`) runs in the node
+instead of an ECU: its inputs replace the valve command. Two run options
+shape the command on its way to the plant, both fixed at construction:
+`track` (a plant/bounds.py TrackOnReach: each wheel on y_m from the first
+period its slip reaches it, the reproduction's hybrid) and `delay_periods`
+(the command acts that many periods late).
 """
 from __future__ import annotations
 
@@ -38,6 +37,7 @@ from dbc.codec import Codec
 from dbc.rx import ACCEPTED, RxValidator
 from dbc.secoc import Verifier
 from dbc.signals import message_signals
+from plant.bounds import Bound, TrackOnReach
 from plant.model import STOP_SPEED, Plant, PlantInputs
 from plant.road_observer import ReferenceSlip
 from plant.scenario import Scenario
@@ -65,23 +65,27 @@ class PlantNode:
     """Plant, driver demand and reference slip of one braking run, as a CAN node."""
 
     def __init__(self, scenario: Scenario, reference: str, period: float,
-                 max_substep: float = 0.0005, ideal: bool = False, lock_below: float = -1.0,
-                 codec: Codec | None = None, actuator: bool = False,
-                 key: bytes | None = None, answer_age: int = 0, sensor_faults=()) -> None:
-        """`key`: the run's SecOC key (frames secured, VALVE_CMD verified); None: SecOC off.
-        A given `codec` must have been made with the same key. `answer_age`: how many
-        periods old the period a VALVE_CMD answers may be (0 in lockstep). `sensor_faults`:
-        plant/sensors.py SensorFaults (tools/harness/faults.py sensor_faults)."""
+                 max_substep: float = 0.0005, bound: Bound | None = None,
+                 codec: Codec | None = None, track: TrackOnReach | None = None,
+                 delay_periods: int = 0, key: bytes | None = None, answer_age: int = 0,
+                 sensor_faults=()) -> None:
+        """`bound`: a plant/bounds.py bound in place of the ECU's command; `track`: the ECU's
+        command until each wheel reaches y_m, ideal tracking after; `delay_periods`: the ECU's
+        command acts that many periods late. `key`: the run's SecOC key (frames secured,
+        VALVE_CMD verified); None: SecOC off. A given `codec` must have been made with the
+        same key. `answer_age`: how many periods old the period a VALVE_CMD answers may be
+        (0 in lockstep). `sensor_faults`: plant/sensors.py SensorFaults
+        (tools/harness/faults.py sensor_faults)."""
         self.codec = codec or Codec(key=key)
         self.rx = RxValidator(self.codec.db, "PLANT", Verifier(key) if key is not None else None)
         road = scenario.road()
         self.plant = Plant(road, scenario.vehicle_params(), period=period,
                            max_substep=max_substep)
         self.reference = ReferenceSlip(road, reference)
-        self.ideal = ideal
-        self.actuator = actuator
-        self.lock_below = lock_below
-        self.tracking_from: list[float | None] = [None, None]  # actuator: switch time per wheel, s
+        self.bound = bound
+        self.track = track
+        # the commands on their way: de-energised valves before the first one arrives
+        self.pending = [PlantInputs((1.0, 1.0), (0.0, 0.0))] * delay_periods if bound is None else []
         self.period = period
         self.state = self.plant.initial_state(scenario.v0)
         self.cruise_periods = int(round(scenario.cruise / period))
@@ -202,29 +206,42 @@ class PlantNode:
             self.observer_error[ch] = sig["ObserverError"].to_si(self.rx.raw(name, "ObserverError"))
         return status
 
-    def run_period(self, frames: list, adjust=None) -> list:
+    def run_period(self, frames: list) -> list:
         """Close period k and open k + 1: the frames received during k (the ECU's, in order) are
-        validated, the plant advances one period on the latest valid valve command (`adjust`,
-        inputs -> inputs, may change it: the in-memory loop's helpers), and the frames of period
-        k + 1 come back, WHEEL_SPEEDS last; [] once the vehicle has stopped. Period 0's frames
-        are outgoing()."""
+        validated, the plant advances one period on the latest valid valve command (or the
+        bound's inputs), and the frames of period k + 1 come back, WHEEL_SPEEDS last; [] once
+        the vehicle has stopped. Period 0's frames are outgoing()."""
         for frame_id, data in frames:
             self.receive(frame_id, data)
-        inputs = self.valve_inputs()
-        if adjust is not None:
-            inputs = adjust(inputs)
-        return self.outgoing() if self.advance(inputs) else []
+        return self.outgoing() if self.advance() else []
+
+    @property
+    def tracking_from(self) -> list | None:
+        """Per wheel, the time it began tracking y_m (s; None before) under `track` or a bound
+        that tracks; None if neither does."""
+        if self.track is not None:
+            return self.track.tracking_from
+        return self.bound.tracking_from if self.bound is not None else None
+
+    def command(self) -> PlantInputs:
+        """This period's plant inputs: the bound's or the valve command (valve_inputs), with
+        `track` and `delay_periods` applied."""
+        if self.bound is not None:
+            inputs = self.bound.inputs(self.out, self.y_m, self.brake_demand)
+        else:
+            inputs = self.valve_inputs()
+        if self.track is not None:
+            inputs = self.track.apply(inputs, self.out, self.y_m)
+        if self.pending:
+            self.pending.append(inputs)
+            inputs = self.pending.pop(0)
+        return inputs
 
     def valve_inputs(self) -> PlantInputs:
         """The latest valid VALVE_CMD as plant inputs if it answers this period (its
         AnswersPeriod is k mod 65536, `period_modulo`; in realtime one of the last
         `answer_age` periods), or de-energised valves (counted: fallback_periods, and
         stale_refused for a valid command of another period)."""
-        if self.ideal:
-            lam = self.y_m if self.out.v >= self.lock_below else 1.0
-            return PlantInputs((0.0, 0.0), (0.0, 0.0), self.brake_demand, prescribed_slip=(lam, lam))
-        if self.actuator:
-            return self._actuator_inputs()
         self.in_fallback = not self.rx.valid("VALVE_CMD", self.out.t)
         age = (self.k - self.rx.raw("VALVE_CMD", "AnswersPeriod")) % self.period_modulo
         if not self.in_fallback and age > self.answer_age:
@@ -243,35 +260,14 @@ class PlantNode:
         """A VALVE_CMD duty as the fraction of the period, raw / 255 (dbc/signals.py)."""
         return self.sig["VALVE_CMD"][name].fraction(self.rx.raw("VALVE_CMD", name))
 
-    def _actuator_inputs(self) -> PlantInputs:
-        """The actuator bound: full build from the real valves, each wheel on y_m from the
-        first period its slip reaches it."""
-        return self.track_on_reach(PlantInputs((1.0, 1.0), (0.0, 0.0), self.brake_demand))
-
-    def track_on_reach(self, inputs: PlantInputs) -> PlantInputs:
-        """`inputs` for the wheels whose slip has not yet reached y_m; a wheel that has (at the
-        start of this period or before) follows y_m exactly from then on, locked below
-        `lock_below`. The switch happens once per wheel; its time is in `tracking_from`."""
-        o = self.out
-        above = o.v >= self.lock_below
-        for i in (0, 1):
-            if self.tracking_from[i] is None and above and o.slip[i] >= self.y_m:
-                self.tracking_from[i] = o.t
-        lam = self.y_m if above else 1.0
-        prescribed = tuple(None if t is None else lam for t in self.tracking_from)
-        if prescribed == (None, None):
-            return inputs
-        return PlantInputs(inputs.duty_build, inputs.duty_dump, inputs.brake_demand,
-                           prescribed_slip=prescribed)
-
     def advance(self, inputs: PlantInputs | None = None) -> bool:
         """Record period k and step the plant (or, while cruising, move the car on at v0);
         False once the vehicle has stopped."""
-        inputs = inputs or self.valve_inputs()
+        inputs = inputs or self.command()
         o = self.out
         cruising = self.cruising
-        if self.ideal or self.actuator:  # a bound: regulating from the brake on
-            mode = 0 if cruising else int(o.v >= self.lock_below)
+        if self.bound is not None:  # a bound: regulating from the brake on
+            mode = 0 if cruising else self.bound.mode(o.v)
         else:  # the ECU's mode as its ECU_DIAG said; none (0) once that has timed out
             mode = self.mode if self.rx.valid("ECU_DIAG", o.t) else 0
         self.rows.append((o.t, o.v, o.x, *o.omega, *o.slip, self.y_m, self.y_m, *self.u,

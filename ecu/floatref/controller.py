@@ -9,22 +9,21 @@ Per channel (wheel) and period:
 
 The mode manager hands back to plain braking (valves de-energised) below the
 cut-off speed, without brake demand, and when an input is invalid. The
-reference-speed estimator's probe window (ecu/floatref/refspeed.py, set as
-`refspeed` by the node) releases one wheel as in the firmware's controller.
+reference-speed estimator's probe window (ecu/floatref/refspeed.py, given as
+`refspeed` at init) releases one wheel as in the firmware's controller.
 
-The outputs (EcuOutputs) have the fields of the firmware's EcuOutput
-(ecu/firmware/output.py) in SI units; the ECU node quantises them once into
-that record. init / reset / step as the firmware's.
+The inputs and outputs (EcuInputs, EcuOutputs of ecu/contract.py) are the
+firmware's in SI units; ecu/contract.py's FloatController quantises the outputs
+once into the firmware's record. init / reset / step as the firmware's.
 """
 from __future__ import annotations
-
-from dataclasses import dataclass
 
 import numpy as np
 
 from ecu.floatref import mode as modes
 from ecu.floatref.adaptation import adapt
 from ecu.calibration import DEFAULT_CALIBRATION, OdafncCalibration
+from ecu.contract import EcuInputs, EcuOutputs
 from ecu.floatref.control_law import control
 from ecu.floatref.fuzzy_basis import BasisFilter, FuzzyBasis
 from ecu.floatref.observer import Observer
@@ -33,35 +32,6 @@ from ecu.floatref.pressure_estimate import advance_delayed, split_delay
 from ecu.floatref.robust import robust_term
 from ecu.floatref.slip import error, slips
 from ecu.floatref.valve_map import duties, hold_duties, rates
-
-
-@dataclass
-class EcuInputs:
-    """One cycle's inputs in SI units (what the frames carry, decoded)."""
-
-    wheel_speed: tuple[float, ...]  # rad/s per channel
-    vehicle_speed: float  # m/s
-    reference_slip: tuple[float, ...]  # y_m per channel
-    brake_demand: float  # 0..1 of the full supply pressure
-    inputs_valid: bool = True
-    vehicle_decel: float = 0.0  # m/s^2, > 0 braking: the reference-speed estimator's (onboard y_m)
-
-
-@dataclass
-class EcuOutputs:
-    """One cycle's outputs: the firmware EcuOutput's fields in SI units, per channel.
-
-    fault_reason is not here: the float controllers see one valid flag, not the
-    firmware's per-input bits; the node fills it in when it quantises."""
-
-    duty_build: tuple[float, ...]  # 0..1 of the period
-    duty_dump: tuple[float, ...]
-    mode: int
-    slip: tuple[float, ...]  # lambda of (1)
-    u: tuple[float, ...]  # Pa/s
-    theta_norm: tuple[float, ...]  # Pa/s
-    observer_error: tuple[float, ...]  # e_tilde_1
-    p_hat: tuple[float, ...]  # Pa
 
 
 def nominal_table(basis: FuzzyBasis, cal: OdafncCalibration) -> np.ndarray:
@@ -79,14 +49,14 @@ def initial_theta(basis: FuzzyBasis, cal: OdafncCalibration) -> np.ndarray:
 class FloatOdafnc:
     """The float64 ODAFNC for `cal.channels` wheels."""
 
-    def __init__(self, cal: OdafncCalibration = DEFAULT_CALIBRATION, onboard: bool = False) -> None:
+    def __init__(self, cal: OdafncCalibration = DEFAULT_CALIBRATION, onboard: bool = False,
+                 refspeed=None) -> None:
         """`onboard`: y_m from the onboard optimal-slip estimator (ecu/floatref/peak_slip.py)
-        instead of the received reference slip."""
+        instead of the received reference slip. `refspeed`: the reference-speed estimator
+        the node steps (ecu/floatref/refspeed.py), read for its probe window; None: no probe."""
         self.cal = cal
         self.peak = PeakSlip(cal) if onboard else None
-        # the reference-speed estimator the node steps (ecu/floatref/refspeed.py), for its
-        # probe window; None: no probe
-        self.refspeed = None
+        self.refspeed = refspeed
         self.basis = FuzzyBasis(cal.sets_per_input, cal.e1_span, cal.e2_span)
         self.theta0 = initial_theta(self.basis, cal)
         table = nominal_table(self.basis, cal)

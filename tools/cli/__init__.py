@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import sys
 
+from ecu.registry import RegistryError
 from tools.harness.proc import OneLineParser
 from tools.cli import (bench, bench_bus, campaign, inspect, params, r13h, reproduce, run,
                        simulate, sweep, timing)
@@ -50,7 +51,7 @@ def main(argv: list[str] | None = None) -> int:
         return exc.code if isinstance(exc.code, int) else 2
     try:
         return args.func(args)
-    except UsageError as exc:
+    except (UsageError, RegistryError) as exc:  # RegistryError: a plug-in that cannot be used
         print(f"abs-sim: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

@@ -10,7 +10,7 @@ from pathlib import Path
 
 from plant.road_observer import parse_source
 from plant.scenario import ScenarioError, load_scenario
-from tools.harness.closedloop import BOUNDS, CONTROLLERS, ECUS, run
+from tools.harness.closedloop import BOUNDS, ECUS, controller_names, declares, run
 
 
 class UsageError(Exception):
@@ -30,7 +30,7 @@ def warn_grade_without_drive(sc, controller: str) -> None:
     ECU: the ECU cannot learn the grade before the stop (docs/ASSUMPTIONS.md, "Reference
     speed"), so its reference speed drifts by the grade's integral."""
     grade = dict(sc.vehicle).get("grade", 0.0)
-    if grade and not sc.cruise and controller not in ("ideal", "ideal-actuator"):
+    if grade and not sc.cruise and controller not in BOUNDS:
         print(f"abs-sim: warning: a road grade of {100 * grade:g} % braked from t = 0 (no "
               "cruise_s): the ECU has no drive before the stop to learn the grade from, and its "
               "reference speed drifts by the grade's integral (docs/ASSUMPTIONS.md, \"Reference "
@@ -47,9 +47,10 @@ def reference(text: str) -> str:
 
 
 def check_onboard(controller: str, reference: str) -> None:
-    """--reference onboard is the ODAFNC's own estimator: no other controller or bound has it
-    (they would get no reference at all: the plant sends none); UsageError otherwise."""
-    if reference == "onboard" and controller != "odafnc":
+    """--reference onboard is the ODAFNC's own estimator: only a controller whose spec declares
+    one has it (the others would get no reference at all: the plant sends none); UsageError
+    otherwise."""
+    if reference == "onboard" and not declares(controller, "onboard_reference"):
         raise UsageError(f"--reference onboard is the ODAFNC's own estimate: --controller "
                          f"{controller} cannot use it (use table, optimizer or fixed:X)")
 
@@ -58,7 +59,8 @@ def run_reference(controller: str, reference: str | None) -> str:
     """--reference of simulate and run: as given, or the default for the controller: the
     ODAFNC's onboard estimate (issue 12: no road observer, no truth on the bus), the paper's
     table for the baselines and bounds (they have no estimator); checked by check_onboard."""
-    ref = reference if reference is not None else ("onboard" if controller == "odafnc" else "table")
+    ref = reference if reference is not None else (
+        "onboard" if declares(controller, "onboard_reference") else "table")
     check_onboard(controller, ref)
     return ref
 
@@ -77,9 +79,10 @@ def add_run_options(p: argparse.ArgumentParser) -> None:
     """The options that choose a run: scenario, controller, reference, ECU, --ecu-set."""
     p.add_argument("--scenario", default="paper",
                    help="built-in scenario name or a .toml file (default: paper)")
-    p.add_argument("--controller", default="odafnc", choices=CONTROLLERS,
-                   help="odafnc (default), a baseline (bang-bang, threshold, no-abs) or a bound "
-                        "without an ECU (ideal, ideal-actuator)")
+    p.add_argument("--controller", default="odafnc", choices=controller_names(),
+                   help="odafnc (default), a baseline (bang-bang, threshold, no-abs), a bound "
+                        "without an ECU (ideal, ideal-actuator) or an installed plug-in "
+                        "(abs-sim controllers lists them)")
     p.add_argument("--reference", default=None, type=reference,
                    help="table | optimizer | onboard | fixed:X (default: onboard for the ODAFNC, "
                         "table for the baselines and bounds); onboard: the ECU estimates the "

@@ -25,12 +25,12 @@ def _do_r13h(args) -> int:
 def add_subparser(subparsers) -> None:
     """The `r13h` subcommand and its options."""
     from tools.cli.common import add_ecu_set, add_json, reference
-    from tools.harness.closedloop import BOUNDS, CONTROLLERS, ECUS
+    from tools.harness.closedloop import ECUS, ecu_controllers
     from tools.studies.r13h import TESTS
 
     p = subparsers.add_parser("r13h", help="UN R13-H Annex 6 anti-lock tests in simulation")
     p.add_argument("--controller", default="odafnc",
-                   choices=[c for c in CONTROLLERS if c not in BOUNDS],
+                   choices=ecu_controllers(),
                    help="the controller put through the tests (default: odafnc)")
     p.add_argument("--reference", default="table", type=reference,
                    help="table | optimizer | onboard | fixed:X (default: table)")

@@ -232,7 +232,7 @@ def _index(text: str) -> int:
 def add_subparser(subparsers) -> None:
     """The `sweep` subcommand and its options."""
     from tools.cli.common import add_json, reference
-    from tools.harness.closedloop import BOUNDS, CONTROLLERS
+    from tools.harness.closedloop import ecu_controllers
 
     p = subparsers.add_parser("sweep", help="Monte-Carlo robustness: sampled cars, roads, ECU "
                                             "periods and faults on a process pool or Dask")
@@ -256,7 +256,7 @@ def add_subparser(subparsers) -> None:
                         "over machines without Dask)")
     p.add_argument("--only", type=_index, metavar="I",
                    help="run sample I alone, in this process (the rerun command of a worst sample)")
-    p.add_argument("--controller", default="odafnc", choices=[c for c in CONTROLLERS if c not in BOUNDS],
+    p.add_argument("--controller", default="odafnc", choices=ecu_controllers(),
                    help="the ECU's controller in every sample (default: odafnc)")
     p.add_argument("--reference", default="table", type=reference,
                    help="the ECU run's reference: table | optimizer | fixed:X (default: table)")

@@ -18,18 +18,55 @@ import numpy as np
 from dbc import secoc
 from dbc.codec import Codec
 from dbc.rx import secoc_report
+from ecu import registry
 from ecu.calibration import DEFAULT_CALIBRATION, OdafncCalibration
 from ecu.node import EcuNode
-from plant.model import PlantInputs
+from plant.bounds import BOUNDS as BOUND_SPECS, NAMES as BOUND_NAMES, TrackOnReach, make_bound
 from plant.node import ROW_FIELDS, PlantNode
 from plant.scenario import Scenario
 from tools.harness.faults import DEFAULT_BITRATE, sensor_faults
 from tools.harness.link import BusLink
 
-CONTROLLERS = ("odafnc", "bang-bang", "no-abs", "ideal", "ideal-actuator", "threshold")
-#: The bounds: the plant alone, no ECU (plant/node.py).
-BOUNDS = ("ideal", "ideal-actuator")
-ECUS = ("fixed", "float")
+#: The bounds: the plant alone, no ECU (plant/bounds.py).
+BOUNDS = BOUND_NAMES
+#: The --ecu values: the implementations of a controller with several (odafnc: fixed, float).
+ECUS = registry.ecu_variants()
+
+
+def controller_names() -> tuple[str, ...]:
+    """Every --controller name: the registered ECU controllers (ecu/registry.py, installed
+    plug-ins included), then the bounds."""
+    return registry.families() + BOUNDS
+
+
+def ecu_controllers() -> tuple[str, ...]:
+    """The --controller names that run in an ECU (every one but the bounds)."""
+    return registry.families()
+
+
+def declares(controller: str, prop: str) -> bool:
+    """Whether `--controller controller` declares `prop` in its spec (ecu/contract.py:
+    is_abs, onboard_reference, allocation_free, has_theta); False for a bound."""
+    return controller not in BOUNDS and registry.declares(controller, prop)
+
+
+def ecu_variants(controller: str) -> tuple[str, ...]:
+    """The --ecu values `controller` tells apart (odafnc: fixed, float); () if it has one."""
+    return () if controller in BOUNDS else registry.variants(controller)
+
+
+def controller_table() -> tuple[list[dict], list[str]]:
+    """Every registered controller as a row (name, ecu, kind, description, declared
+    properties, source), the ECU's then the bounds', and one line per unusable plug-in."""
+    specs, problems = registry.specs()
+    rows = [{"name": s.family, "ecu": s.variant or None, "kind": s.kind,
+             "description": s.description, "abs": s.is_abs, "allocation_free": s.allocation_free,
+             "onboard_reference": s.onboard_reference,
+             "source": registry.source(s.name)} for s in specs]
+    rows += [{"name": b.name, "ecu": None, "kind": b.kind, "description": b.description,
+              "abs": False, "allocation_free": False, "onboard_reference": False,
+              "source": "built-in"} for b in BOUND_SPECS]
+    return rows, problems
 
 
 @dataclass(frozen=True)
@@ -126,40 +163,31 @@ def run(cfg: RunConfig) -> Trace:
 
     The plant node and the ECU node exchange their DBC frames in memory, in the
     order the lockstep mode of `abs-sim run` puts them on the bus."""
-    if cfg.controller not in CONTROLLERS:
-        raise ValueError(f"--controller must be one of {', '.join(CONTROLLERS)}, got {cfg.controller!r}")
+    names = controller_names()
+    if cfg.controller not in names:
+        raise ValueError(f"--controller must be one of {', '.join(names)}, got {cfg.controller!r}")
     cal = cfg.calibration
     key = (cfg.key if cfg.key is not None else secoc.new_key()) if cfg.secoc else None
     codec = Codec(key=key)  # both nodes' senders; the third node has its own, without the key
-    ideal = cfg.controller == "ideal"
-    actuator = cfg.controller == "ideal-actuator"
     lock_below = cal.cutoff_speed if (cfg.ideal_cutoff or cfg.track_on_reach) else -1.0
-    plant = PlantNode(cfg.scenario, cfg.reference, cal.period, cfg.max_substep, ideal=ideal,
-                      lock_below=lock_below, codec=codec, actuator=actuator, key=key,
+    bound = make_bound(cfg.controller, lock_below) if cfg.controller in BOUNDS else None
+    plant = PlantNode(cfg.scenario, cfg.reference, cal.period, cfg.max_substep, bound=bound,
+                      codec=codec, track=TrackOnReach(lock_below) if cfg.track_on_reach else None,
+                      delay_periods=cfg.delay_periods, key=key,
                       sensor_faults=sensor_faults(cfg.faults))
-    ecu = None if cfg.controller in BOUNDS else EcuNode(ecu_kind(cfg), cal, codec=codec, key=key,
-                                                        onboard=cfg.reference == "onboard")
-    pending = [PlantInputs((1.0, 1.0), (0.0, 0.0))] * cfg.delay_periods
+    ecu = None if bound is not None else EcuNode(ecu_kind(cfg), cal, codec=codec, key=key,
+                                                 onboard=cfg.reference == "onboard")
     n_max = int(round(cfg.max_time / cal.period)) + plant.cruise_periods  # max_time from t = 0
     link = BusLink(cfg.faults, cfg.seed, codec.db, cal.period, cfg.bitrate,
                    origin=plant.cruise_periods * cal.period)
-
-    def adjust(inputs: PlantInputs) -> PlantInputs:
-        if cfg.track_on_reach:
-            inputs = plant.track_on_reach(inputs)
-        if ecu is not None and not plant.ideal and cfg.delay_periods:
-            pending.append(inputs)
-            inputs = pending.pop(0)
-        return inputs
-
     frames = plant.outgoing()
     for k in range(n_max):
         if ecu is None:  # a bound: the plant alone
-            frames = plant.run_period([], adjust)
+            frames = plant.run_period([])
         else:
             wire = link.wire(k)  # the third node's frames go ahead of the plant's
             replies = link.to_ecu(ecu, k, wire + frames)
-            frames = link.to_plant(plant, k, frames, replies, adjust)
+            frames = link.to_plant(plant, k, frames, replies)
         if not frames:
             break
     trace = trace_from_rows(plant.rows + [plant.final_row()], cfg, plant.stopped)
@@ -169,7 +197,7 @@ def run(cfg: RunConfig) -> Trace:
     trace.meta["valve_commands_accepted"] = plant.valve_commands
     trace.meta["stale_commands_refused"] = plant.stale_refused
     trace.meta["missed_cycles"] = 0  # frames in memory: no reply can be missed
-    if actuator or cfg.track_on_reach:
+    if plant.tracking_from is not None:  # ideal-actuator, track_on_reach
         trace.meta["tracking_from_s"] = list(plant.tracking_from)
     if ecu is not None:
         trace.meta["ecu_rejected_frames"] = dict(ecu.rx.counts)

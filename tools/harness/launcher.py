@@ -39,6 +39,9 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from ecu import registry
+from plant.bounds import NAMES as BOUND_NAMES
+
 GRACE = 5.0  # s between SIGTERM and SIGKILL
 START_TIMEOUT = 20.0  # s for a child to open its bus
 
@@ -345,9 +348,9 @@ def _run_system(cfg: SystemConfig, children: Children | None) -> dict:
                                            "--log", cfg.log,
                                            "--stats", str(work / "logger.json"),
                                            "--ready", str(work / "logger.ready")])
-        ideal = cfg.controller in ("ideal", "ideal-actuator")  # the bounds: no ECU
+        ideal = cfg.controller in BOUND_NAMES  # the bounds (plant/bounds.py): no ECU
         if not ideal:  # the ECU starts while the logger opens its bus
-            kind = cfg.ecu if cfg.controller == "odafnc" else cfg.controller
+            kind = registry.resolve(cfg.controller, cfg.ecu)  # a registered controller's name
             settings = [a for spec in cfg.ecu_settings for a in ("--ecu-set", spec)]
             ecu = children.start("ecu", ["ecu", *bus_args, *ecu_fault_args, *settings, "--ecu", kind,
                                          "--mode", cfg.mode,

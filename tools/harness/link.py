@@ -92,7 +92,7 @@ class BusLink:
         self.watch("ECU", k, self.ecu_last)
         return self.ecu_last
 
-    def to_plant(self, plant: PlantNode, k: int, sent: list, frames: list, adjust=None) -> list:
+    def to_plant(self, plant: PlantNode, k: int, sent: list, frames: list) -> list:
         """Period k at the plant: it hears the third node's frames, then the ECU's `frames` as
         they came off the bus (after its own `sent` ones, for the flood model) pass the
         injector; PlantNode.run_period -> the plant's frames of period k + 1 ([] once stopped)."""
@@ -103,7 +103,7 @@ class BusLink:
             count_accepted(self.accepted["plant"], plant.rx, fid, plant.receive(fid, data))
         if self.injector is not None:
             frames = self.injector.transfer(frames, "ECU", k * self.period, wire, sent)
-        return plant.run_period(frames, adjust)
+        return plant.run_period(frames)
 
     def report(self, receiver: str | None = None) -> dict:
         """What the faults did: `faults_applied` (by kind) and, with a third node, `third_node`

@@ -39,7 +39,7 @@ import numpy as np
 from plant.model import Plant, PlantInputs
 from plant.params import GRAVITY, VehicleParams
 from plant.scenario import Scenario, parse_scenario
-from tools.harness.closedloop import BOUNDS, CONTROLLERS, ECUS, RunConfig, Trace, run
+from tools.harness.closedloop import RunConfig, Trace, declares, ecu_controllers, ecu_variants, run
 from tools.analysis.kpi import LOCK_SLIP, pressure_cycle_rate
 
 KMH = 1.0 / 3.6  # m/s per km/h
@@ -377,8 +377,9 @@ class Setup:
 
     @property
     def has_abs(self) -> bool:
-        """False for plain braking (no-abs): z_AL of Appendix 2 needs a cycling ABS."""
-        return self.controller != "no-abs"
+        """False for plain braking (no-abs: its spec does not declare an ABS): z_AL of
+        Appendix 2 needs a cycling ABS."""
+        return declares(self.controller, "is_abs")
 
 
 def _abs_active(trace: Trace) -> float:
@@ -549,11 +550,12 @@ def r13h_report(controller: str = "odafnc", reference: str = "table", ecu: str =
     only: a subset of TESTS (names) to run, None for all; high / low: the surfaces
     (low must give k_M <= 0.3, checked in its row). Rows carry epsilon (or None),
     wheel_lock, pass and the measured values behind them."""
-    runnable = [c for c in CONTROLLERS if c not in BOUNDS]
+    runnable = ecu_controllers()
     if controller not in runnable:
         raise ValueError(f"R13-H: --controller must be one of {', '.join(runnable)}, got {controller!r}")
-    if controller == "odafnc" and ecu not in ECUS:
-        raise ValueError(f"R13-H: --ecu must be one of {', '.join(ECUS)}, got {ecu!r}")
+    variants = ecu_variants(controller)
+    if variants and ecu not in variants:
+        raise ValueError(f"R13-H: --ecu must be one of {', '.join(variants)}, got {ecu!r}")
     names = TESTS if only is None else tuple(only)
     unknown = [n for n in names if n not in TESTS]
     if unknown:
@@ -588,7 +590,7 @@ def r13h_report(controller: str = "odafnc", reference: str = "table", ecu: str =
         elif name == "energy":
             rows.append(energy_row(setup, low, k_m_of(low)))
     return {"pass": all(r["pass"] for r in rows), "controller": controller,
-            "reference": reference, "ecu": ecu if controller == "odafnc" else None,
+            "reference": reference, "ecu": ecu if variants else None,
             "rows": rows, "not_simulated": NOT_SIMULATED}
 
 

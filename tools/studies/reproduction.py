@@ -221,13 +221,13 @@ def ablation_rows(scenario: Scenario | None = None, ecu: str = "fixed",
     from ecu.floatref.controller import nominal_table
     from ecu.floatref.fuzzy_basis import FuzzyBasis
     from plant.scenario import load_scenario
-    from tools.harness.closedloop import CONTROLLERS
+    from tools.harness.closedloop import controller_names
 
     scenario = scenario or load_scenario("paper")
     base = RunConfig(scenario).calibration
     table = float(np.linalg.norm(nominal_table(
         FuzzyBasis(base.sets_per_input, base.e1_span, base.e2_span), base)))
-    bound_kind = "ideal-actuator" if "ideal-actuator" in CONTROLLERS else "ideal"
+    bound_kind = "ideal-actuator" if "ideal-actuator" in controller_names() else "ideal"
     rows = []
     for car, brake, inertia in cars:
         sc = _car(scenario, base, brake, inertia)

@@ -1,0 +1,134 @@
+"""The bounds: controllers that run in the plant, with no ECU.
+
+A bound gives the plant its inputs each period from what the plant knows
+(its outputs and the reference slip y_m), with nothing on the bus: the limits
+an ECU controller is measured against. Like the ECU's controllers
+(ecu/contract.py, ecu/registry.py) each is a small class behind one shape
+(`Bound`) and one table (`BOUNDS`: name, kind, one-line description, factory);
+the plant node (plant/node.py) takes one instead of the ECU's valve command.
+
+ideal:          both wheels on the reference slip from t = 0 (prescribed slip,
+                no actuator, no wheel dynamics): the tyre-only limit.
+ideal-actuator: every wheel on full build from the real valves and hydraulics
+                until its slip first reaches y_m, ideal tracking from that
+                period on (`TrackOnReach`): the actuator's limit.
+
+`lock_below` (the ECU's cut-off speed, or -1 for none) locks a tracking wheel
+below it, as the ECU's hand-back to plain braking does. `TrackOnReach` is also
+the reproduction's hybrid: an ECU controller until each wheel first reaches
+y_m, ideal tracking after (plant/node.py `track`).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable, Protocol
+
+from plant.model import PlantInputs
+
+
+class Bound(Protocol):
+    """A controller inside the plant: the plant's inputs of one period, no ECU."""
+
+    lock_below: float  # m/s: below it the wheels lock (the ECU's cut-off), -1: never
+    tracking_from: list | None  # per wheel, the time it began tracking y_m (s); None: n/a
+
+    def inputs(self, out, y_m: float, brake_demand: float) -> PlantInputs:
+        """The plant's inputs for this period from its outputs `out` and the reference y_m."""
+
+    def mode(self, v: float) -> int:
+        """The mode recorded for this period while braking: 1 regulating, 0 not."""
+
+
+class TrackOnReach:
+    """Each wheel follows y_m exactly from the first period its slip reaches it (at the start
+    of that period or before), locked below `lock_below`; until then the given inputs act.
+    The switch happens once per wheel; its time is in `tracking_from`."""
+
+    def __init__(self, lock_below: float = -1.0, channels: int = 2) -> None:
+        self.lock_below = lock_below
+        self.tracking_from: list[float | None] = [None] * channels
+
+    def apply(self, inputs: PlantInputs, out, y_m: float) -> PlantInputs:
+        """`inputs` with the reached wheels' slip prescribed (unchanged if none has)."""
+        above = out.v >= self.lock_below
+        for i in range(len(self.tracking_from)):
+            if self.tracking_from[i] is None and above and out.slip[i] >= y_m:
+                self.tracking_from[i] = out.t
+        lam = y_m if above else 1.0
+        prescribed = tuple(None if t is None else lam for t in self.tracking_from)
+        if all(p is None for p in prescribed):
+            return inputs
+        return PlantInputs(inputs.duty_build, inputs.duty_dump, inputs.brake_demand,
+                           prescribed_slip=prescribed)
+
+
+class Ideal:
+    """The tyre-only limit: every wheel's slip prescribed at y_m from t = 0."""
+
+    tracking_from = None
+
+    def __init__(self, lock_below: float = -1.0, channels: int = 2) -> None:
+        self.lock_below = lock_below
+        self.channels = channels
+
+    def inputs(self, out, y_m: float, brake_demand: float) -> PlantInputs:
+        """Valves closed (unused) and the prescribed slip: y_m, or locked below the cut-off."""
+        lam = y_m if out.v >= self.lock_below else 1.0
+        n = self.channels
+        return PlantInputs((0.0,) * n, (0.0,) * n, brake_demand, prescribed_slip=(lam,) * n)
+
+    def mode(self, v: float) -> int:
+        """Regulating above the cut-off."""
+        return int(v >= self.lock_below)
+
+
+class IdealActuator:
+    """The actuator's limit: full build from the real valves until a wheel reaches y_m, then
+    ideal tracking of that wheel."""
+
+    def __init__(self, lock_below: float = -1.0, channels: int = 2) -> None:
+        self.lock_below = lock_below
+        self.channels = channels
+        self.track = TrackOnReach(lock_below, channels)
+
+    @property
+    def tracking_from(self) -> list:
+        """Per wheel, the time it began tracking y_m (s), None before."""
+        return self.track.tracking_from
+
+    def inputs(self, out, y_m: float, brake_demand: float) -> PlantInputs:
+        """Full build on the wheels that have not reached y_m, y_m on those that have."""
+        n = self.channels
+        return self.track.apply(PlantInputs((1.0,) * n, (0.0,) * n, brake_demand), out, y_m)
+
+    def mode(self, v: float) -> int:
+        """Regulating above the cut-off."""
+        return int(v >= self.lock_below)
+
+
+@dataclass(frozen=True)
+class BoundSpec:
+    """A bound in the table: its `--controller` name, kind, description and factory."""
+
+    name: str
+    description: str
+    factory: Callable[..., Bound]  # (lock_below, channels) -> Bound
+    kind: str = "bound"
+
+
+#: The bounds, in the order they are listed. A new bound is one more entry (and its tests).
+BOUNDS = (
+    BoundSpec("ideal", "the tyre-only limit: both wheels on the reference slip from t = 0, "
+                       "no ECU", Ideal),
+    BoundSpec("ideal-actuator", "the actuator's limit: full build until a wheel reaches the "
+                                "reference, then ideal tracking, no ECU", IdealActuator),
+)
+NAMES = tuple(b.name for b in BOUNDS)
+
+
+def make_bound(name: str, lock_below: float = -1.0, channels: int = 2) -> Bound:
+    """The bound `name` (ValueError if there is none)."""
+    for b in BOUNDS:
+        if b.name == name:
+            return b.factory(lock_below, channels)
+    raise ValueError(f"unknown bound {name!r} (one of {', '.join(NAMES)})")

@@ -43,13 +43,22 @@ from ecu.firmware import mode as fw_modes
 from ecu.firmware.output import EcuOutput
 from ecu.firmware.qformat import DUTY_FULL, Q8, Q15
 from ecu.firmware.refspeed import RefSpeed
+from ecu.floatref import mode as float_modes
 from ecu.floatref.refspeed import FloatRefSpeed
+from ecu.floatref.slip import slips
 from ecu.refspeed_calibration import derive as derive_refspeed, from_odafnc
 
 #: The entry-point group an installed package declares its controllers under (name = ControllerSpec).
 ENTRY_POINT_GROUP = "virtual_abs_ecu.controllers"
 #: What a registered ECU controller is: a slip-regulating ABS, or a comparison baseline.
 KINDS = ("abs", "baseline")
+#: The modes a controller may return (ECU_DIAG.Mode); outside ACTIVE the valves are de-energised.
+STANDBY, ACTIVE, FAILSAFE = fw_modes.STANDBY, fw_modes.ACTIVE, fw_modes.FAILSAFE
+MODES = (STANDBY, ACTIVE, FAILSAFE)
+#: The valid bits of ControllerInputs.valid, one per input; VALID_ALL: every input valid.
+VALID_WHEEL_SPEED, VALID_ACCEL = fw_modes.VALID_WHEEL_SPEED, fw_modes.VALID_ACCEL
+VALID_REFERENCE, VALID_BRAKE_DEMAND = fw_modes.VALID_REFERENCE, fw_modes.VALID_BRAKE_DEMAND
+VALID_ALL = fw_modes.VALID_ALL
 
 
 class ControllerInputs:
@@ -181,6 +190,20 @@ class EcuOutputs:
     theta_norm: tuple[float, ...]  # Pa/s
     observer_error: tuple[float, ...]  # e_tilde_1
     p_hat: tuple[float, ...]  # Pa
+
+
+def next_mode(mode: int, inputs: EcuInputs, cal) -> int:
+    """The mode manager every built-in controller shares, for a float controller: FAILSAFE on an
+    invalid input (kept until the brake is released), ACTIVE while braking above the cut-off
+    (re-armed above cut-off + hysteresis), STANDBY otherwise (ecu/floatref/mode.py)."""
+    return float_modes.next_mode(mode, inputs.inputs_valid,
+                                 inputs.brake_demand >= cal.min_brake_demand,
+                                 inputs.vehicle_speed, cal.cutoff_speed, cal.cutoff_hysteresis)
+
+
+def wheel_slips(inputs: EcuInputs, cal) -> tuple[float, ...]:
+    """The slip lambda of (1) per channel, from the wheel speeds and the reference speed."""
+    return slips(inputs.wheel_speed, inputs.vehicle_speed, cal.wheel_radius)
 
 
 def _q(x: float, one: int) -> int:

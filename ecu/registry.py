@@ -115,6 +115,11 @@ def register(spec: ControllerSpec) -> None:
     _registered[spec.name] = spec
 
 
+def unregister(name: str) -> None:
+    """Take back a controller added by register (no effect on built-ins and plug-ins)."""
+    _registered.pop(name, None)
+
+
 def _plugin_points() -> dict:
     """The entry points of the group by name (not imported), built-in names left out."""
     return {ep.name: ep for ep in entry_points(group=ENTRY_POINT_GROUP)

@@ -31,7 +31,7 @@ import pytest
 from ecu.calibration import DEFAULT_CALIBRATION
 from ecu.settings import apply_settings
 from plant.scenario import load_scenario, parse_scenario
-from tools.harness.closedloop import CONTROLLERS, RunConfig, run
+from tools.harness.closedloop import RunConfig, controller_names, run
 from tools.analysis.kpi import trace_kpis
 
 #: An odd_ratio_zero_knowledge to test the derivation with (the default is 0; 3e4 x gamma
@@ -65,7 +65,7 @@ def paper():
 
 @pytest.fixture(scope="module")
 def bound(paper) -> float:
-    if "ideal-actuator" in CONTROLLERS:
+    if "ideal-actuator" in controller_names():
         return kpis(paper, DEFAULT_CALIBRATION, controller="ideal-actuator",
                     ecu="float")["stopping_distance_m"]
     return kpis(paper, DEFAULT_CALIBRATION)["stopping_distance_m"]

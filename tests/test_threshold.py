@@ -18,7 +18,7 @@ from ecu.floatref import mode as modes
 from ecu.calibration import DEFAULT_CALIBRATION
 from ecu.floatref.controller import EcuInputs
 from ecu.node import ECU_KINDS, EcuNode
-from tools.harness.closedloop import CONTROLLERS
+from tools.harness.closedloop import controller_names
 from tools.analysis.kpi import pressure_cycle_rate
 
 CAL = DEFAULT_CALIBRATION
@@ -70,7 +70,7 @@ def valve_state(d_b: float, d_d: float) -> str:
 
 def test_registered_everywhere():
     assert "threshold" in ECU_KINDS
-    assert "threshold" in CONTROLLERS
+    assert "threshold" in controller_names()
 
 
 def test_calibration_has_units_and_sane_order():

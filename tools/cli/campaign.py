@@ -6,6 +6,7 @@ import json
 import sys
 
 from tools.cli.common import add_json
+from tools.harness.closedloop import ECUS, ecu_controllers
 
 
 def _do_campaign(args) -> int:
@@ -24,9 +25,9 @@ def _do_campaign(args) -> int:
                 """Before row i of n: the bar at i, the row's fault as its label."""
                 bar.update(task, completed=i, description=fault)
 
-            r = campaign.campaign(faults, progress)
+            r = campaign.campaign(faults, progress, args.controller, args.ecu)
     else:
-        r = campaign.campaign(faults)
+        r = campaign.campaign(faults, controller=args.controller, ecu=args.ecu)
     if args.json:
         print(json.dumps(r))
     else:
@@ -41,6 +42,10 @@ def add_subparser(subparsers) -> None:
     p.add_argument("--markdown", action="store_true",
                    help="the table as Markdown (docs/RELIABILITY.md)")
     p.add_argument("--quick", action="store_true", help="seven in-memory rows only (CI)")
+    p.add_argument("--controller", default="odafnc", choices=ecu_controllers(),
+                   help="the ECU's controller in every row, any registered one (default: odafnc)")
+    p.add_argument("--ecu", default="fixed", choices=ECUS,
+                   help="the ODAFNC's implementation: fixed (the firmware, default) or float")
     p.add_argument("--attacks", action="store_true",
                    help="the nominal row and the attack rows only (follow, replay: docs/RELIABILITY.md)")
     p.set_defaults(func=_do_campaign)

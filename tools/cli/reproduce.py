@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 
 from tools.cli.common import add_ecu_set, add_json, calibration, scenario
-from tools.harness.closedloop import RunConfig
+from tools.harness.closedloop import RunConfig, ecu_controllers
 
 
 def _do_reproduce(args) -> int:
@@ -25,7 +25,7 @@ def _do_reproduce(args) -> int:
     scenarios = [scenario(spec) for spec in args.scenario or ["paper"]]
     reports = []
     for sc in scenarios:
-        r = reproduction.scenario_report(sc, RunConfig(sc, calibration=cal))
+        r = reproduction.scenario_report(sc, RunConfig(sc, calibration=cal), extra=args.controller)
         r.pop("traces")
         reports.append(r)
     if args.json:
@@ -42,6 +42,9 @@ def add_subparser(subparsers) -> None:
     p = subparsers.add_parser("reproduce", help="baselines, limit and gap decomposition (docs/REPRODUCTION.md)")
     p.add_argument("--scenario", action="append", default=None,
                    help="scenario name or file; repeatable (default: paper)")
+    p.add_argument("--controller", action="append", default=[], choices=ecu_controllers(),
+                   metavar="NAME", help="also run this registered controller (repeatable; table "
+                                        "reference; abs-sim controllers lists them)")
     add_ecu_set(p)
     add_json(p)
     p.add_argument("--markdown", action="store_true", help="the tables of docs/REPRODUCTION.md")

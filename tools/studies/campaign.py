@@ -81,7 +81,7 @@ def _result_row(label: str, trace) -> dict:
 
 
 def process_row(fault: str, scenario: str = "paper", seed: int = 1, label: str | None = None,
-                secoc: bool = True) -> dict:
+                secoc: bool = True, controller: str = "odafnc", ecu: str = ECU) -> dict:
     """One `abs-sim run` with a bus fault (lockstep) or a process killed at a simulated time."""
     import tempfile
     from pathlib import Path
@@ -96,7 +96,7 @@ def process_row(fault: str, scenario: str = "paper", seed: int = 1, label: str |
     try:
         result = run_system(SystemConfig(scenario=scenario, log=str(work / "run.log"), kills=kills,
                                          faults=() if kills else (fault,), seed=seed,
-                                         secoc=secoc))
+                                         secoc=secoc, controller=controller, ecu=ecu))
     except LaunchError as exc:
         return {"fault": label, "crashed": True, "error": str(exc), "stopping_distance_m": None,
                 "wheel_lock_s": None, "failsafe_entries": None, "rejected_frames": {}}
@@ -108,18 +108,21 @@ def process_row(fault: str, scenario: str = "paper", seed: int = 1, label: str |
                 "rejected_frames": {}, "stopping_distance_m": None, "wheel_lock_s": None,
                 "note": "plant killed: no trace; the log holds the run up to the kill"}
     plant = result["plant"]
-    trace = trace_from_rows(plant["rows"], RunConfig(load_scenario(scenario), ecu=ECU), plant["stopped"])
+    trace = trace_from_rows(plant["rows"], RunConfig(load_scenario(scenario), controller, ecu=ecu),
+                            plant["stopped"])
     trace.meta.update(fault_meta(result))
     return {**_result_row(label, trace), "exit_status": result["exit_status"]}
 
 
-def row(entry: str | None, scenario: str = "paper") -> dict:
+def row(entry: str | None, scenario: str = "paper", controller: str = "odafnc",
+        ecu: str = ECU) -> dict:
     """One run of the matrix: 'FAULT', 'FAULT seed=N', 'FAULT (run)', 'FAULT no-secoc'
-    (None: nominal)."""
+    (None: nominal), of `controller` (any registered --controller name but a bound)."""
     fault, seed, processes, secoc = _split(entry) if entry else (None, 1, False, True)
     if processes:
-        return process_row(fault, scenario, seed, label=entry, secoc=secoc)
-    cfg = RunConfig(load_scenario(scenario), ecu=ECU, seed=seed, secoc=secoc,
+        return process_row(fault, scenario, seed, label=entry, secoc=secoc,
+                           controller=controller, ecu=ecu)
+    cfg = RunConfig(load_scenario(scenario), controller, ecu=ecu, seed=seed, secoc=secoc,
                     faults=(parse_fault(fault),) if fault else ())
     try:
         trace = run(cfg)
@@ -130,19 +133,23 @@ def row(entry: str | None, scenario: str = "paper") -> dict:
     return _result_row(entry or "nominal", trace)
 
 
-def campaign(faults=FULL, progress=None) -> dict:
-    """The nominal run and every fault row; progress(i, n, fault) is called before each."""
+def campaign(faults=FULL, progress=None, controller: str = "odafnc", ecu: str = ECU) -> dict:
+    """The nominal run and every fault row of `controller` (--ecu `ecu` for the ODAFNC);
+    progress(i, n, fault) is called before each."""
     rows = []
     todo = (None, *faults)
     for i, fault in enumerate(todo):
         if progress:
             progress(i, len(todo), fault or "nominal")
-        rows.append(row(fault))
+        rows.append(row(fault, controller=controller, ecu=ecu))
     nominal = rows[0]["stopping_distance_m"]
     for r in rows:
         d = r["stopping_distance_m"]
         r["change_vs_nominal"] = (d / nominal - 1.0) if (d is not None and nominal) else None
-    return {"scenario": "paper", "rows": rows}
+    result = {"scenario": "paper", "rows": rows}
+    if (controller, ecu) != ("odafnc", ECU):  # the default (the firmware) is not named
+        result.update(controller=controller, ecu=ecu)
+    return result
 
 
 def _cells(r: dict) -> tuple:

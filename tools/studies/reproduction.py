@@ -53,8 +53,9 @@ def decompose(d: dict[str, float]) -> dict[str, float]:
     return {part: d[later] - d[earlier] for part, (later, earlier) in PART_RUNS.items()}
 
 
-def scenario_report(scenario: Scenario, base: RunConfig | None = None) -> dict:
-    """All runs of the report for one scenario, their KPIs and the gap decomposition."""
+def scenario_report(scenario: Scenario, base: RunConfig | None = None, extra=()) -> dict:
+    """All runs of the report for one scenario, their KPIs and the gap decomposition; `extra`:
+    more --controller names (any registered one) run beside them, as "NAME/table"."""
     base = base or RunConfig(scenario)
     base = replace(base, scenario=scenario)
     cut = base.calibration.cutoff_speed
@@ -76,6 +77,9 @@ def scenario_report(scenario: Scenario, base: RunConfig | None = None) -> dict:
                                           ideal_cutoff=True),
         "hybrid": go(controller="odafnc", reference="table", track_on_reach=True),
     }
+    for name in extra:  # a controller the report has already run is not run twice
+        if not any(key.split("/")[0] == name for key in runs):
+            runs[f"{name}/table"] = go(controller=name, reference="table")
     d = {name: distance(tr) for name, tr in runs.items()}
     limit, bound = d["ideal/optimizer"], d["ideal-actuator/optimizer"]
     gap = decompose(d)

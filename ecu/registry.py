@@ -19,13 +19,13 @@ from __future__ import annotations
 from importlib.metadata import entry_points
 
 from ecu.baselines import BangBang, NoAbs, ThresholdAbs
+from ecu.calibration import BAR
 from ecu.contract import (ENTRY_POINT_GROUP, ControllerInputs, ControllerSpec, FloatController,
                           FloatRefSpeedRaw, contract_problem)
 from ecu.firmware.calibration_q import derive, derive_peak
 from ecu.firmware.controller import FixedOdafnc
 from ecu.firmware.output import EcuOutput
 from ecu.firmware.qformat import Q8, Q15
-from ecu.calibration import BAR
 from ecu.floatref.controller import FloatOdafnc
 from ecu.refspeed_calibration import derive as derive_refspeed, from_odafnc
 

@@ -228,13 +228,18 @@ def test_float_outputs_have_the_firmware_record_fields():
 
 @pytest.mark.parametrize("kind", ["fixed", "float", "bang-bang", "no-abs", "threshold"])
 def test_every_controller_gives_the_raw_record(kind):
+    from ecu.contract import ControllerInputs
     from ecu.node import make_controller
 
     ctl = make_controller(kind, DEFAULT_CALIBRATION)
     v = scaling.encode_vehicle_speed(20.0)
     w = scaling.encode_wheel_speed(20.0 * 0.9 / DEFAULT_CALIBRATION.wheel_radius)
-    o = ctl.step(0, [w, w], v, [scaling.encode_slip(0.2)] * 2, scaling.BRAKE_DEMAND_FULL, 15)
-    o2 = ctl.step(1, [w, w], v, [scaling.encode_slip(0.2)] * 2, scaling.BRAKE_DEMAND_FULL, 15)
+    inp = ControllerInputs(2)  # the contract's record of the raw inputs (ecu/contract.py)
+    inp.wheel_raw, inp.v_ref_raw, inp.ref_raw = [w, w], v, [scaling.encode_slip(0.2)] * 2
+    inp.demand_raw, inp.valid = scaling.BRAKE_DEMAND_FULL, 15
+    o = ctl.step(inp)
+    inp.tick = 1
+    o2 = ctl.step(inp)
     assert type(o) is EcuOutput and o2 is o  # one record, reused
     for name in EcuOutput.__slots__:
         value = getattr(o, name)

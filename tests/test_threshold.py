@@ -210,9 +210,11 @@ def test_node_transmits_hold_as_both_duties_zero():
     ctrl = node.ctrl.ctrl
     ctrl.mode = modes.ACTIVE
     ctrl.phase, ctrl.timer = [b.HOLD_RECOVER] * 2, [0, 0]
-    o = node.ctrl.step(0, [round(0.9 * V / R / scaling.WHEEL_SPEED_LSB)] * 2,
-                       round(V / scaling.VEHICLE_SPEED_LSB), [6554, 6554],
-                       scaling.BRAKE_DEMAND_FULL, fw_modes.VALID_ALL)
+    inp = node.ctrl_inputs  # the contract's record of the raw inputs (ecu/contract.py)
+    inp.tick, inp.wheel_raw = 0, [round(0.9 * V / R / scaling.WHEEL_SPEED_LSB)] * 2
+    inp.v_ref_raw, inp.ref_raw = round(V / scaling.VEHICLE_SPEED_LSB), [6554, 6554]
+    inp.demand_raw, inp.valid = scaling.BRAKE_DEMAND_FULL, fw_modes.VALID_ALL
+    o = node.ctrl.step(inp)
     assert ctrl.phase == [b.HOLD_RECOVER] * 2
     assert (o.duty_build, o.duty_dump) == ([0, 0], [0, 0])  # hold, not 255 - build
     # VALVE_CMD carries d_b = d_d = 0 and the plant's decoding gives both valves closed

@@ -118,8 +118,8 @@ def summary(times: list[float]) -> dict:
     return {"median": statistics.median(times), "p99": _percentile(times, 0.99)}
 
 
-#: Modules tools.harness.closedloop.run imports on first use (the firmware behind ecu/node.py
-#: make_controller, the float reference's rule grid for theta_meta, the settings): imported
+#: Modules tools.harness.closedloop.run imports on first use (the firmware behind ecu/registry.py
+#: BUILTINS, the float reference's rule grid for theta_meta, the settings): imported
 #: before the clock starts, as "imports excluded" says (this module imports most of them
 #: anyway; `imported_in_run` shows any the run still imports, tests/test_bench.py).
 RUN_IMPORTS = ("dbc.scaling", "ecu.settings", "ecu.firmware.calibration_q",

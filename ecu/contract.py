@@ -311,6 +311,38 @@ class FloatController:
         return tuple(self.peak.y_m), tuple(self.peak.s_hat)
 
 
+# --- fixed-point controllers: the contract's raw helpers ----------------------------------
+
+@dataclass(frozen=True)
+class RawModeLimits:
+    """The mode manager's thresholds in the raw units of the inputs (DBC scales)."""
+
+    min_demand_raw: int  # BRAKE_DEMAND: braking at or above it
+    cutoff_raw: int  # raw 0.01 m/s: ACTIVE is left below it
+    rearm_raw: int  # raw 0.01 m/s: ACTIVE is entered at or above it (cut-off + hysteresis)
+
+
+def raw_mode_limits(cal) -> RawModeLimits:
+    """The mode thresholds of calibration `cal` in raw units."""
+    speed = message_signals("ECU_REFSPEED")["VehicleSpeedEstimate"]
+    demand = message_signals("BRAKE_DEMAND")["BrakeDemand"]
+    return RawModeLimits(max(1, demand.to_raw_si(cal.min_brake_demand)),
+                         speed.to_raw_si(cal.cutoff_speed),
+                         speed.to_raw_si(cal.cutoff_speed + cal.cutoff_hysteresis))
+
+
+def raw_next_mode(mode: int, inputs: ControllerInputs, limits: RawModeLimits) -> int:
+    """The shared mode manager on raw inputs (ecu/firmware/mode.py), for a fixed-point
+    controller: FAILSAFE on any cleared valid bit, kept while the brake stays applied."""
+    return fw_modes.next_mode(mode, inputs.valid, inputs.demand_raw, inputs.v_ref_raw,
+                              limits.min_demand_raw, limits.cutoff_raw, limits.rearm_raw)
+
+
+def fault_reason(valid: int) -> int:
+    """EcuOutput.fault_reason of the valid bits: the bits of the invalid inputs."""
+    return fw_modes.fault_reason(valid)
+
+
 def fixed_refspeed(cal) -> RefSpeed:
     """The firmware's reference-speed estimator for calibration `cal`: a fixed-point
     controller's `refspeed` (its probe window is the controller's to honour)."""

@@ -36,8 +36,10 @@ from ecu import registry
 from ecu.calibration import DEFAULT_CALIBRATION
 from ecu.contract import (ACTIVE, FAILSAFE, MODES, VALID_ACCEL, VALID_ALL, VALID_BRAKE_DEMAND,
                           VALID_REFERENCE, VALID_WHEEL_SPEED, Controller, ControllerInputs,
-                          ControllerSpec)
-from ecu.firmware.qformat import DUTY_FULL
+                          ControllerSpec, fault_reason, fixed_refspeed, raw_mode_limits,
+                          raw_next_mode)
+from ecu.firmware.output import EcuOutput
+from ecu.firmware.qformat import DUTY_FULL, Q15
 from plant.scenario import load_scenario
 from tools.analysis.kpi import trace_kpis
 from tools.harness.closedloop import RunConfig, run
@@ -62,26 +64,70 @@ WHEEL_MAX_RAW = 65535
 FULL_DEMAND_RAW = DEMAND.to_raw_si(1.0)
 
 
+class RawBangBang:
+    """A fixed-point controller written on the contract's raw record alone, with no adapter:
+    bang-bang on the slip in Q15, the firmware's estimator (its probe window honoured), the
+    shared raw mode manager; allocation-free (ints, the record's lists rewritten)."""
+
+    R_Q16 = round(CAL.wheel_radius * 65536)  # m in Q16: wheel 0.01 rad/s -> 0.01 m/s
+
+    def __init__(self, cal, onboard: bool = False) -> None:
+        self.cal = cal
+        self.refspeed = fixed_refspeed(cal)
+        self.limits = raw_mode_limits(cal)
+        self.out = EcuOutput(cal.channels)
+        self.channels = range(cal.channels)
+
+    def step(self, inputs: ControllerInputs) -> EcuOutput:
+        out = self.out
+        mode = raw_next_mode(out.mode, inputs, self.limits)
+        v = inputs.v_ref_raw
+        probe = self.refspeed.probe_channel
+        for ch in self.channels:
+            circ = (inputs.wheel_raw[ch] * self.R_Q16) >> 16  # R omega, raw 0.01 m/s
+            slip = ((v - circ) << 15) // v if v > 0 else 0  # (1) in Q15
+            out.slip_q15[ch] = min(Q15, max(-Q15, slip))
+            build = mode != ACTIVE or (ch != probe and slip < inputs.ref_raw[ch])
+            out.duty_build[ch] = DUTY_FULL if build else 0
+            out.duty_dump[ch] = 0 if build else DUTY_FULL
+        out.mode, out.tick = mode, inputs.tick
+        out.fault_reason = fault_reason(inputs.valid)
+        return out
+
+    def theta_si(self):
+        return None
+
+    def onboard_reference(self):
+        return None
+
+
+#: Registered here, as a plug-in would be: a fixed-point controller needs no adapter. No wheel
+#: lock on all eleven built-in scenarios (measured); the suite holds it to two, to stay short.
+RAW_SPEC = ControllerSpec("raw-bang-bang", "baseline", "fixed-point bang-bang (test controller)",
+                          RawBangBang, allocation_free=True, abs_scenarios=("paper", "snow-ice"))
+
+
 def _specs() -> list[ControllerSpec]:
-    """Every registered controller, and the example if it is not installed."""
+    """Every registered controller, the example if it is not installed, and RAW_SPEC."""
     good, _ = registry.specs()
     if all(s.name != pid_slip.SPEC.name for s in good):
         good.append(pid_slip.SPEC)
-    return good
+    return good + [RAW_SPEC]
 
 
 SPECS = _specs()
 
 
 @pytest.fixture(scope="module", autouse=True)
-def _example_registered():
-    """The example in the registry for the closed-loop runs (unless installed), and out after."""
-    added = pid_slip.SPEC.name not in registry.names()
-    if added:
-        registry.register(pid_slip.SPEC)
+def _registered():
+    """The example (unless installed) and RAW_SPEC in the registry for the closed-loop runs,
+    and out after."""
+    added = [s for s in (pid_slip.SPEC, RAW_SPEC) if s.name not in registry.names()]
+    for spec in added:
+        registry.register(spec)
     yield
-    if added:
-        registry.unregister(pid_slip.SPEC.name)
+    for spec in added:
+        registry.unregister(spec.name)
 
 
 # --- input sequences (computed before any controller runs) ---------------------------------

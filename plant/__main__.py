@@ -30,7 +30,7 @@ from dbc.codec import Codec
 from dbc.rx import secoc_report, wrong_key
 from dbc.secoc import KeyFileError
 from dbc.rx import TIMEOUT_PERIODS
-from plant.bounds import make_bound
+from plant.bounds import NAMES as BOUND_NAMES, make_bound
 from plant.node import PlantNode
 from plant.scenario import ScenarioError, load_scenario
 from tools.harness.faults import FaultError, node_faults, sensor_faults
@@ -51,9 +51,8 @@ def parse(argv):
     p.add_argument("--scenario", default="paper", help="built-in name or .toml file (default: paper)")
     p.add_argument("--reference", default="table", help="table | optimizer | onboard | fixed:X (default: table); onboard: "
                         "no REFERENCE_SLIP is sent (the ECU estimates it)")
-    p.add_argument("--ideal", action="store_true", help="the ideal baseline: no ECU on the bus")
-    p.add_argument("--ideal-actuator", action="store_true",
-                   help="the actuator bound (full build, then ideal tracking per wheel): no ECU")
+    p.add_argument("--bound", choices=BOUND_NAMES,
+                   help="run a bound instead of listening to an ECU (plant/bounds.py): no ECU on the bus")
     p.add_argument("--mode", choices=("lockstep", "realtime"), default="lockstep",
                    help="lockstep: wait for each ECU cycle (default); realtime: paced by the wall clock")
     p.add_argument("--period", type=positive_number, default=None,
@@ -128,9 +127,8 @@ def run(args, bus, key: bytes | None = None) -> dict:
         args.period = codec.by_name["WHEEL_SPEEDS"].cycle_time / 1000.0
     # lockstep: a command only in the period it answers; realtime: the reply arrives a period
     # late at worst, so a command answering one of the last TIMEOUT_PERIODS periods is applied
-    bound = "ideal" if args.ideal else "ideal-actuator" if args.ideal_actuator else None
     node = PlantNode(load_scenario(args.scenario), args.reference, args.period,
-                     bound=make_bound(bound) if bound else None, codec=codec, key=key,
+                     bound=make_bound(args.bound) if args.bound else None, codec=codec, key=key,
                      answer_age=0 if args.mode == "lockstep" else TIMEOUT_PERIODS,
                      sensor_faults=sensor_faults(args.fault))
     end_id = codec.by_name[END_OF_CYCLE].frame_id
@@ -145,7 +143,7 @@ def run(args, bus, key: bytes | None = None) -> dict:
     timed_out = None  # the simulated time of the period no reply came to (--on-reply-timeout stop)
     stop = stop_flag()  # SIGTERM, and Ctrl-C as SIGTERM: the trace is still written
     recv = frame_receiver(bus) if bus is not None else None  # (can_id, payload) or None
-    if bus is not None and args.mode == "realtime" and not (args.ideal or args.ideal_actuator):
+    if bus is not None and args.mode == "realtime" and not args.bound:
         _power_up(bus, node, recv, end_id, sent, args)
     start = time.monotonic()
     own = node.outgoing()  # period 0's frames
@@ -161,7 +159,7 @@ def run(args, bus, key: bytes | None = None) -> dict:
             if bus is not None:
                 _send(bus, wire + own, sent)
             # else: no bus any more, the frames go nowhere
-            if bus is not None and args.mode == "lockstep" and not (args.ideal or args.ideal_actuator):
+            if bus is not None and args.mode == "lockstep" and not args.bound:
                 # the ECU answers within reply_timeout; once it has missed, wait only
                 # miss_timeout, and after ten misses in a row not at all (it is gone)
                 wait = (args.reply_timeout if not missed_last else
@@ -241,7 +239,7 @@ def main(argv=None) -> int:
               f"within --reply-timeout {args.reply_timeout:g} s (a node paused or gone): run stopped",
               file=sys.stderr)
         return REPLY_TIMEOUT_STATUS
-    if not args.ideal and not args.ideal_actuator:
+    if not args.bound:
         if result["missed_cycles"]:
             print(f"plant: {result['missed_cycles']} lockstep ECU cycle(s) missed (no ECU_DIAG within "
                   "the reply timeout)", file=sys.stderr)

@@ -80,9 +80,9 @@ def add_run_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--scenario", default="paper",
                    help="built-in scenario name or a .toml file (default: paper)")
     p.add_argument("--controller", default="odafnc", choices=controller_names(),
-                   help="odafnc (default), a baseline (bang-bang, threshold, no-abs), a bound "
-                        "without an ECU (ideal, ideal-actuator) or an installed plug-in "
-                        "(abs-sim controllers lists them)")
+                   help="any registered controller (default: odafnc; abs-sim controllers lists "
+                        "them with what they are): the ECU's, built-in or an installed plug-in, "
+                        f"or a bound without an ECU ({', '.join(BOUNDS)})")
     p.add_argument("--reference", default=None, type=reference,
                    help="table | optimizer | onboard | fixed:X (default: onboard for the ODAFNC, "
                         "table for the baselines and bounds); onboard: the ECU estimates the "

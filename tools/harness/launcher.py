@@ -370,7 +370,7 @@ def _run_system(cfg: SystemConfig, children: Children | None) -> dict:
         if cfg.kills:
             plant_args += ["--time-file", str(work / "time")]
         if ideal:
-            plant_args.append("--" + cfg.controller)
+            plant_args += ["--bound", cfg.controller]
         if cfg.progress:
             plant_args.append("--progress")
         plant = children.start("plant", plant_args + secoc_args, key=keys["plant"])

@@ -100,6 +100,8 @@ BUILTINS = (
                    _baseline(ThresholdAbs), abs_scenarios=ALL_SCENARIOS),
 )
 _BUILTIN = {spec.name: spec for spec in BUILTINS}
+#: Names a plug-in cannot take: the built-ins' and their --controller names (odafnc).
+RESERVED = frozenset(_BUILTIN) | {spec.family for spec in BUILTINS}
 _loaded: dict = {}  # entry-point name -> ControllerSpec or the line saying why not
 _registered: dict = {}  # name -> ControllerSpec registered in this process (register)
 
@@ -108,7 +110,7 @@ def register(spec: ControllerSpec) -> None:
     """Add a controller in this process, as an installed plug-in would be (a test's, or a
     script's own); RegistryError if it breaks the contract or takes a built-in's name."""
     problem = contract_problem(spec)
-    if problem is None and spec.name in _BUILTIN:
+    if problem is None and spec.name in RESERVED:
         problem = "the name of a built-in"
     if problem is not None:
         raise RegistryError(f"controller {getattr(spec, 'name', spec)!r}: {problem}")
@@ -123,7 +125,7 @@ def unregister(name: str) -> None:
 def _plugin_points() -> dict:
     """The entry points of the group by name (not imported), built-in names left out."""
     return {ep.name: ep for ep in entry_points(group=ENTRY_POINT_GROUP)
-            if ep.name not in _BUILTIN and ep.name not in _registered}
+            if ep.name not in RESERVED and ep.name not in _registered}
 
 
 def _load(ep) -> ControllerSpec | str:
@@ -161,7 +163,7 @@ def names() -> tuple[str, ...]:
 def shadowing() -> list[str]:
     """One line per plug-in that declares a built-in's name (it is ignored)."""
     return [f"controller plug-in {ep.name!r} ({ep.value}): the name of a built-in; ignored"
-            for ep in entry_points(group=ENTRY_POINT_GROUP) if ep.name in _BUILTIN]
+            for ep in entry_points(group=ENTRY_POINT_GROUP) if ep.name in RESERVED]
 
 
 def spec(name: str) -> ControllerSpec:

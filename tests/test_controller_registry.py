@@ -31,7 +31,8 @@ if str(EXAMPLE) not in sys.path:
 FAKES = (EntryPoint("broken", "no_such_module_for_this_test:SPEC", ENTRY_POINT_GROUP),
          EntryPoint("not-a-spec", "os:sep", ENTRY_POINT_GROUP),
          EntryPoint("misnamed", "pid_slip:SPEC", ENTRY_POINT_GROUP),
-         EntryPoint("threshold", "pid_slip:SPEC", ENTRY_POINT_GROUP))
+         EntryPoint("threshold", "pid_slip:SPEC", ENTRY_POINT_GROUP),
+         EntryPoint("odafnc", "pid_slip:SPEC", ENTRY_POINT_GROUP))
 
 
 @pytest.fixture
@@ -82,8 +83,11 @@ def test_bad_plugins_each_give_one_line(fake_plugins):
     assert registry.spec("threshold") is registry.BUILTINS[4]
     good, bad = registry.specs()
     assert [s.name for s in good] == [s.name for s in registry.BUILTINS]
-    assert len(bad) == 4 and all("\n" not in line for line in bad)
+    assert len(bad) == 5 and all("\n" not in line for line in bad)
     assert any("'threshold'" in line and "built-in" in line for line in bad)
+    assert any("'odafnc'" in line and "built-in" in line for line in bad)
+    assert registry.names() == tuple(s.name for s in registry.BUILTINS) + (
+        "broken", "misnamed", "not-a-spec")
 
 
 def test_abs_sim_controllers_lists_every_controller(capsys):
@@ -108,7 +112,7 @@ def test_abs_sim_controllers_warns_of_bad_plugins(fake_plugins, capsys):
     assert main(["controllers"]) == 1
     out = capsys.readouterr()
     warnings = out.err.splitlines()
-    assert len(warnings) == 4 and all(w.startswith("abs-sim: warning: controller plug-in ") for w in warnings)
+    assert len(warnings) == 5 and all(w.startswith("abs-sim: warning: controller plug-in ") for w in warnings)
     assert "Traceback" not in out.err
     assert "threshold" in out.out  # the list itself is still there
 
@@ -161,3 +165,16 @@ def test_the_bounds_are_their_own_table():
     assert make_bound("ideal-actuator", 2.0).tracking_from == [None, None]
     with pytest.raises(ValueError, match="unknown bound 'x'"):
         make_bound("x")
+
+
+#: A plug-in that takes a bound's name (loaded by its entry point below).
+IDEAL_SPEC = ControllerSpec("ideal", "abs", "takes a bound's name", lambda cal, onboard: None)
+
+
+def test_a_plugin_cannot_take_a_bounds_name(monkeypatch, capsys):
+    ep = EntryPoint("ideal", f"{__name__}:IDEAL_SPEC", ENTRY_POINT_GROUP)
+    monkeypatch.setattr(registry, "entry_points", lambda group: [ep])
+    monkeypatch.setattr(registry, "_loaded", {})
+    assert controller_names().count("ideal") == 1 and "ideal" not in ecu_controllers()
+    assert main(["controllers"]) == 1
+    assert "controller plug-in 'ideal': the name of a bound; ignored" in capsys.readouterr().err

@@ -36,12 +36,13 @@ ECUS = registry.ecu_variants()
 def controller_names() -> tuple[str, ...]:
     """Every --controller name: the registered ECU controllers (ecu/registry.py, installed
     plug-ins included), then the bounds."""
-    return registry.families() + BOUNDS
+    return ecu_controllers() + BOUNDS
 
 
 def ecu_controllers() -> tuple[str, ...]:
-    """The --controller names that run in an ECU (every one but the bounds)."""
-    return registry.families()
+    """The --controller names that run in an ECU (every one but the bounds; a plug-in that
+    takes a bound's name is left out)."""
+    return tuple(name for name in registry.families() if name not in BOUNDS)
 
 
 def declares(controller: str, prop: str) -> bool:
@@ -59,6 +60,9 @@ def controller_table() -> tuple[list[dict], list[str]]:
     """Every registered controller as a row (name, ecu, kind, description, declared
     properties, source), the ECU's then the bounds', and one line per unusable plug-in."""
     specs, problems = registry.specs()
+    problems += [f"controller plug-in {s.name!r}: the name of a bound; ignored"
+                 for s in specs if s.name in BOUNDS]
+    specs = [s for s in specs if s.name not in BOUNDS]
     rows = [{"name": s.family, "ecu": s.variant or None, "kind": s.kind,
              "description": s.description, "abs": s.is_abs, "allocation_free": s.allocation_free,
              "onboard_reference": s.onboard_reference,

@@ -14,7 +14,7 @@ from __future__ import annotations
 from ecu.floatref import mode as modes
 from ecu.calibration import DEFAULT_CALIBRATION, OdafncCalibration
 from ecu.calibration.threshold import DEFAULT_THRESHOLD, ThresholdCalibration
-from ecu.floatref.controller import EcuInputs, EcuOutputs
+from ecu.contract import EcuInputs, EcuOutputs
 from ecu.floatref.slip import slips
 
 

@@ -54,8 +54,9 @@ def decompose(d: dict[str, float]) -> dict[str, float]:
     return {part: d[later] - d[earlier] for part, (later, earlier) in PART_RUNS.items()}
 
 
-def scenario_report(scenario: Scenario, base: RunConfig | None = None) -> dict:
-    """All runs of the report for one scenario, their KPIs and the gap decomposition."""
+def scenario_report(scenario: Scenario, base: RunConfig | None = None, extra=()) -> dict:
+    """All runs of the report for one scenario, their KPIs and the gap decomposition; `extra`:
+    more --controller names (any registered one) run beside them, as "NAME/table"."""
     base = base or RunConfig(scenario)
     base = replace(base, scenario=scenario)
     cut = base.calibration.cutoff_speed
@@ -77,6 +78,9 @@ def scenario_report(scenario: Scenario, base: RunConfig | None = None) -> dict:
                                           ideal_cutoff=True),
         "hybrid": go(controller="odafnc", reference="table", track_on_reach=True),
     }
+    for name in extra:  # a controller the report has already run is not run twice
+        if not any(key.split("/")[0] == name for key in runs):
+            runs[f"{name}/table"] = go(controller=name, reference="table")
     d = {name: distance(tr) for name, tr in runs.items()}
     limit, bound = d["ideal/optimizer"], d["ideal-actuator/optimizer"]
     gap = decompose(d)
@@ -235,12 +239,12 @@ def ablation_rows(scenario: Scenario | None = None, ecu: str = "fixed",
     import numpy as np  # local, like the imports below: this block stays apart from the rest
 
     from plant.scenario import load_scenario
-    from tools.harness.closedloop import CONTROLLERS
+    from tools.harness.closedloop import controller_names
 
     scenario = scenario or load_scenario("paper")
     base = RunConfig(scenario).calibration
     table = float(np.linalg.norm(base.nominal_table()))
-    bound_kind = "ideal-actuator" if "ideal-actuator" in CONTROLLERS else "ideal"
+    bound_kind = "ideal-actuator" if "ideal-actuator" in controller_names() else "ideal"
     rows = []
     for car, brake, inertia in cars:
         sc = _car(scenario, base, brake, inertia)

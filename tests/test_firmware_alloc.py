@@ -1,4 +1,4 @@
-"""The firmware step is allocation-free (STYLE.md, "Allocation-free in Python means").
+"""The firmware step is allocation-free (docs/ARCHITECTURE.md, "Allocation-free").
 
 Proof with tracemalloc, which sees every Python object and every numpy data
 buffer. The controller is built for h = 9 and h = 441 rules (and h = 2025,

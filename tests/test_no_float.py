@@ -1,4 +1,4 @@
-"""The firmware's step modules contain no float (ecu/firmware/__init__.py, STYLE.md).
+"""The firmware's step modules contain no float (ecu/firmware/__init__.py; docs/ARCHITECTURE.md, "Import rules").
 
 `float_violations` reads a module's syntax tree and lists every construct
 that makes or asks for a float:

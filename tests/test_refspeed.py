@@ -170,7 +170,7 @@ def _traced(steps: int) -> tuple[int, int]:
 
 def test_the_step_allocates_nothing_that_grows():
     """Only transient Python ints (the Q16 speeds exceed the small-int cache): nothing is kept,
-    and the peak over 2000 steps is that over 200 (STYLE.md, allocation-free in Python)."""
+    and the peak over 2000 steps is that over 200 (docs/ARCHITECTURE.md, "Allocation-free")."""
     (kept_short, peak_short), (kept_long, peak_long) = _traced(200), _traced(2000)
     assert abs(kept_short) < 1024 and abs(kept_long) < 1024
     assert abs(peak_long - peak_short) < 1024, (peak_short, peak_long)

@@ -9,12 +9,13 @@ from __future__ import annotations
 import sys
 
 from tools.harness.proc import OneLineParser
-from tools.cli import (bench, bench_bus, campaign, inspect, params, r13h, reproduce, run,
+from tools.cli import (bench, bench_bus, campaign, docs, inspect, params, r13h, reproduce, run,
                        simulate, sweep, timing)
 from tools.cli.common import UsageError, report_run
 
 #: The subcommands, in the order of `abs-sim --help`.
-SUBCOMMANDS = (simulate, run, reproduce, r13h, sweep, bench, bench_bus, campaign, params, timing, inspect)
+SUBCOMMANDS = (simulate, run, reproduce, r13h, sweep, bench, bench_bus, campaign, params, timing, inspect,
+               docs)
 #: The report of one run under its old name (tests and other callers import it from here).
 _report = report_run
 

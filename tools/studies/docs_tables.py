@@ -146,11 +146,11 @@ def gap(runs: Runs) -> str:
     out = ["| part | how it is measured | metres |", "|---|---|---|"]
     for part in reproduction.PARTS:
         label, how = reproduction.PART_TEXT[part]
-        out.append(f"| {label} | {how} | {r['parts'][part]:+.2f} |")
+        out.append(f"| {label} | {how} | {r['gap'][part]:+.2f} |")
     out.append(f"| **to the actuator bound** | ODAFNC(table) - ideal-actuator(optimizer): the last "
                f"four | **{r['gap_to_actuator_bound_m']:+.2f}** |")
     out.append(f"| **to the tyre-only limit** | ODAFNC(table) - ideal(optimizer): all five | "
-               f"**{r['gap_m']:+.2f}** |")
+               f"**{r['gap_to_limit_m']:+.2f}** |")
     return "\n".join(out)
 
 

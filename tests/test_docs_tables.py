@@ -7,6 +7,7 @@ each made once for every table that shows them.
 """
 from __future__ import annotations
 
+import re
 import shutil
 from pathlib import Path
 
@@ -48,8 +49,6 @@ def test_every_block_names_a_table():
 
 def test_no_issue_numbers_in_readme_or_docs():
     """README.md and docs/ say what is true, not when it was built (the history: CHANGELOG.md)."""
-    import re
-
     hits = []
     for file in [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]:
         for i, line in enumerate(file.read_text().splitlines(), 1):

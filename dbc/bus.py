@@ -16,7 +16,7 @@ import sys
 
 import can
 
-from dbc.frames import MAX_DLC, make_can_id, split_can_id
+from dbc.frames import EFF_MASK, FD_LENGTHS, MAX_DLC, SFF_MASK, make_can_id, split_can_id
 
 
 class BusError(Exception):
@@ -127,6 +127,36 @@ def _lighter_remote_client(bus) -> None:
 #: arbitration id (>I), DLC, flags (extended, remote, error, FD, BRS, ESI), then the data
 _BINARY_HEAD = struct.Struct(">BdIBB")
 _IS_EXTENDED_ID, _IS_REMOTE_FRAME, _IS_ERROR_FRAME, _IS_FD, _IS_BRS = 0x1, 0x2, 0x4, 0x8, 0x10
+_IS_ESI = 0x20
+_KNOWN_FLAGS = 0x3F
+
+
+def binary_message_problem(data) -> str | None:
+    """Why `data` is not a well-formed python-can-remote binary frame message, or None if it
+    is: type byte 1 and a whole header, an identifier within its 11 or 29 bits, known flags,
+    a DLC that matches the data (none for a remote frame), at most 8 data bytes for classic
+    CAN and a CAN FD length (0..8, 12, 16, 20, 24, 32, 48, 64) for FD. The hub drops (and
+    disconnects the sender of) any other; a node skips it."""
+    if len(data) < _BINARY_HEAD.size or data[0] != 1:
+        return f"{len(data)}-byte message is not a whole frame header"
+    _, _, arb, dlc, flags = _BINARY_HEAD.unpack_from(data)
+    n = len(data) - _BINARY_HEAD.size
+    if flags & ~_KNOWN_FLAGS:
+        return f"unknown flags 0x{flags:02x}"
+    if arb > (EFF_MASK if flags & _IS_EXTENDED_ID else SFF_MASK):
+        return f"identifier 0x{arb:x} out of range"
+    fd = bool(flags & _IS_FD)
+    if not fd and flags & (_IS_BRS | _IS_ESI):
+        return "bit-rate switch or ESI on a classic frame"
+    if flags & _IS_REMOTE_FRAME:
+        if fd or n or dlc > MAX_DLC:
+            return "remote frame with data, FD or DLC above 8"
+        return None
+    if dlc != n:
+        return f"DLC {dlc} but {n} data bytes"
+    if not (n <= MAX_DLC or (fd and n in FD_LENGTHS)):
+        return f"{n} data bytes is no {'CAN FD' if fd else 'classic CAN'} length"
+    return None
 
 
 def _remote_ws(bus):
@@ -187,17 +217,23 @@ def frame_receiver(bus):
     unpack = _BINARY_HEAD.unpack_from
 
     def recv(timeout=None):
-        if not ws._rbuf:
-            if not ws.wait(timeout):
-                return None
-        data = ws.read()
-        if isinstance(data, bytearray) and data and data[0] == 1:
-            _, _, arb, _, flags = unpack(data)
-            return (make_can_id(arb, bool(flags & _IS_EXTENDED_ID), bool(flags & _IS_REMOTE_FRAME),
-                                bool(flags & _IS_ERROR_FRAME)), bytes(data[15:]))
-        # anything else (JSON) as upstream's recv would take it, already read
-        return _upstream_event(proto, data)
+        while True:
+            if not ws._rbuf:
+                if not ws.wait(timeout):
+                    return None
+            data = ws.read()
+            if isinstance(data, bytearray) and data and data[0] == 1:
+                if binary_message_problem(data) is not None:
+                    recv.malformed += 1  # no frame: the next one (a hub of ours drops it first)
+                    continue
+                _, _, arb, _, flags = unpack(data)
+                return (make_can_id(arb, bool(flags & _IS_EXTENDED_ID),
+                                    bool(flags & _IS_REMOTE_FRAME), bool(flags & _IS_ERROR_FRAME)),
+                        bytes(data[15:]))
+            # anything else (JSON) as upstream's recv would take it, already read
+            return _upstream_event(proto, data)
 
+    recv.malformed = 0  # messages skipped as not a well-formed frame
     return recv
 
 
@@ -217,7 +253,10 @@ def _upstream_event(proto, data):
     if isinstance(event, dict) and event.get("type") == "error":
         raise RemoteError(event.get("payload"))
     if isinstance(event, dict) and event.get("type") == "message":
-        msg = can.Message(**event["payload"])
+        try:
+            msg = can.Message(**event["payload"])
+        except (TypeError, ValueError):  # not a frame's fields: nothing received
+            return None
         return can_id(msg), bytes(msg.data)
     return None
 

@@ -6,6 +6,7 @@ each case runs the real command in a subprocess.
 from __future__ import annotations
 
 import subprocess
+import os
 import sys
 from pathlib import Path
 
@@ -59,6 +60,12 @@ CASES = [
     ("ecu-period-nan", ["@ecu", "--period", "nan"], None, "--period: must be a number > 0"),
     ("plant-period-zero", ["@plant", "--period", "0"], None, "--period: must be a finite number > 0"),
     ("plant-bitrate", ["@plant", "--bitrate", "x"], None, "--bitrate: must be a whole number"),
+    ("log-is-a-fifo", ["run", "--log", "{tmp}/fifo.log"], ("fifo.log", lambda p: os.mkfifo(p)),
+     "not a regular file (a FIFO"),
+    ("log-is-a-device", ["run", "--log", "{tmp}/dev.log"],
+     ("dev.log", lambda p: os.symlink("/dev/null", p)), "not a regular file"),
+    ("log-folder-missing", ["run", "--log", "{tmp}/no/such/run.log"], None,
+     "does not exist"),
     ("toml-deep-arrays", ["simulate", "--scenario", "{tmp}/deep.toml"], ("deep.toml", _deep_arrays),
      "nested too deeply"),
     ("toml-deep-tables", ["simulate", "--scenario", "{tmp}/deep.toml"], ("deep.toml", _deep_tables),

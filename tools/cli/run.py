@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import dataclasses
+import os
+import stat
 import sys
 
 from tools.harness.proc import bitrate, positive_number
@@ -59,6 +61,23 @@ def system_config(args, parsed, bus):
                         reply_timeout=args.reply_timeout, **extra)
 
 
+def log_file(path: str) -> None:
+    """--log names a regular file, or none yet in a folder that exists: a FIFO without a
+    reader (or a device) would block the logger in open() with no message; UsageError."""
+    try:
+        st = os.stat(path)
+    except FileNotFoundError:
+        folder = os.path.dirname(path) or "."
+        if not os.path.isdir(folder):
+            raise UsageError(f"--log {path}: the folder {folder} does not exist") from None
+        return
+    except OSError as exc:
+        raise UsageError(f"--log {path}: {exc.strerror or exc}") from None
+    if not stat.S_ISREG(st.st_mode):
+        raise UsageError(f"--log {path}: not a regular file (a FIFO or device would block the "
+                         "logger); give a file name")
+
+
 def _do_run(args) -> int:
     from tools.harness.closedloop import attach_onboard, theta_meta, trace_from_rows
     from tools.harness.launcher import LaunchError, ReplyTimeout, fault_meta, run_system
@@ -70,6 +89,7 @@ def _do_run(args) -> int:
         raise UsageError(f"--hub-port must be 0..65535, got {args.hub_port}")
     if not args.log.endswith((".log", ".asc", ".blf")):
         raise UsageError(f"--log must end in .log (candump), .asc or .blf, got {args.log!r}")
+    log_file(args.log)
     plot_dir(args.plot)
     parsed = faults(args.fault)
     _no_double_kill(parsed)

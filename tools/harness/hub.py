@@ -31,9 +31,11 @@ every other path.
 """
 from __future__ import annotations
 
+import collections
 import logging
 import mimetypes
 import os
+import select
 import shutil
 import signal
 import socket
@@ -43,12 +45,19 @@ import threading
 import time
 from urllib.parse import unquote, urlsplit
 
+from dbc.bus import binary_message_problem
+from dbc.frames import EFF_MASK, FD_LENGTHS, MAX_DLC, SFF_MASK
 from tools.harness.proc import OneLineParser, exit_now
 
 DEFAULT_HOST = "127.0.0.1"
 GOING_AWAY = 1001  # RFC 6455 close status: the server is going down
 CLOSE_TIMEOUT = 2.0  # s to wait for the clients to answer the close frame
 SEND_POLL = 0.05  # s: how often a client's sender thread looks whether its client has gone
+#: Bytes that may wait for one client beyond what its socket buffers take (a few thousand
+#: frames); more, and the client is disconnected rather than stall the bus.
+SEND_QUEUE_BYTES = 1 << 20
+#: s a client may leave its socket full (read nothing) before it is disconnected.
+SEND_STALL = 2.0
 #: python-can-remote's binary frame: type byte 1, then timestamp (>d), id (>I), DLC, flags, data
 BINARY_MESSAGE_TYPE = 1
 _TIMESTAMP = struct.Struct(">d")
@@ -140,6 +149,20 @@ def relay_protocol():
                 at += 4
             return len(buf) >= at + length
 
+        def __init__(self, *args, **kwargs) -> None:
+            super().__init__(*args, **kwargs)
+            self._out_lock = threading.Lock()
+            self._drained = threading.Condition(self._out_lock)
+            self._pending: collections.deque = collections.deque()  # bytes not yet on the socket
+            self._pending_bytes = 0
+            self._writer: threading.Thread | None = None
+            self.cut_off = False  # disconnected for not reading
+            try:
+                host, port = self.socket.getpeername()[:2]
+                self.name = f"{host}:{port}"
+            except OSError:
+                self.name = "?"
+
         def send_frames(self, payloads) -> None:
             """Upstream's send_frame(BINARY, p) for each payload, the frames in one write."""
             out = bytearray()
@@ -152,9 +175,100 @@ def relay_protocol():
                 else:
                     out += bytes((0x80 | ws.BINARY, 127)) + struct.pack(">Q", length)
                 out += data
-            with self._send_lock:
-                if not self.closed:
-                    self.socket.sendall(out)
+            self._write(out)
+
+        def send_frame(self, opcode, data=b"") -> None:
+            """Upstream's unmasked server frame (JSON messages, pongs, the close frame), through
+            the same bounded writer as the relayed frames, so the order on the socket is kept."""
+            length = len(data)
+            if length <= 125:
+                head = bytes((0x80 | opcode, length))
+            elif length <= 65535:
+                head = bytes((0x80 | opcode, 126)) + struct.pack(">H", length)
+            else:
+                head = bytes((0x80 | opcode, 127)) + struct.pack(">Q", length)
+            self._write(head + bytes(data))
+
+        def _write(self, out) -> None:
+            """Put `out` on the socket without ever blocking the caller (the relay): straight
+            away while the client keeps up, else behind what waits for it, drained by a writer
+            thread of this client. A client that lets more than SEND_QUEUE_BYTES wait, or does
+            not read for SEND_STALL s, is disconnected (one line): it cannot stall the others."""
+            with self._out_lock:
+                if self.closed or self.cut_off:
+                    return
+                if not self._pending:
+                    try:
+                        n = self.socket.send(out, socket.MSG_DONTWAIT)
+                    except (BlockingIOError, InterruptedError):
+                        n = 0
+                    if n == len(out):
+                        return
+                    out = out[n:]
+                if self._pending_bytes + len(out) > SEND_QUEUE_BYTES:
+                    self._cut(f"{self._pending_bytes + len(out)} bytes waiting for it")
+                    return
+                self._pending.append(bytes(out))
+                self._pending_bytes += len(out)
+                if self._writer is None:
+                    self._writer = threading.Thread(target=self._drain, daemon=True,
+                                                    name=f"hub-writer-{self.name}")
+                    self._writer.start()
+
+        def _drain(self) -> None:
+            """The writer thread: what waits for this client, in order, until none is left."""
+            while True:
+                with self._out_lock:
+                    if not self._pending or self.closed or self.cut_off:
+                        self._pending.clear()
+                        self._pending_bytes = 0
+                        self._writer = None
+                        self._drained.notify_all()
+                        return
+                    chunk = self._pending[0]
+                try:
+                    writable = select.select([], [self.socket], [], SEND_STALL)[1]
+                    n = self.socket.send(chunk, socket.MSG_DONTWAIT) if writable else None
+                except (BlockingIOError, InterruptedError):
+                    continue
+                except (OSError, ValueError):  # the client has gone: its handler ends it
+                    n = -1
+                with self._out_lock:
+                    if n is None:
+                        self._cut(f"it read nothing for {SEND_STALL:g} s")
+                    elif n < 0:
+                        self.cut_off = True
+                    elif n == len(chunk):
+                        self._pending.popleft()
+                    else:
+                        self._pending[0] = chunk[n:]
+                    if n is not None and n > 0:
+                        self._pending_bytes -= n
+
+        def _cut(self, why: str) -> None:
+            """Disconnect this client for not reading (caller holds _out_lock)."""
+            self.cut_off = True
+            print(f"hub: client {self.name} disconnected: {why} (a client that does not read "
+                  "the bus)", file=sys.stderr, flush=True)
+            try:
+                self.socket.shutdown(socket.SHUT_RDWR)  # its reader thread ends, and the relay
+            except OSError:
+                pass
+
+        def close(self, status=None, reason="") -> None:
+            """Upstream's close: the close frame after what still waits for the client (up to
+            CLOSE_TIMEOUT), then the write side shut."""
+            if self.closed:
+                return
+            payload = struct.pack(">H", status) + reason.encode("utf-8") if status else b""
+            self.send_frame(ws.CLOSE, payload)
+            with self._out_lock:
+                self._drained.wait_for(lambda: not self._pending or self.cut_off, CLOSE_TIMEOUT)
+                try:
+                    self.socket.shutdown(socket.SHUT_WR)
+                except OSError:
+                    pass
+                self.closed = True
 
         def read_frame(self):
             """(opcode, payload) of the next websocket frame, unmasked."""
@@ -229,14 +343,36 @@ def relay_protocol():
                     break
                 if isinstance(data, bytearray) and data and data[0] == BINARY_MESSAGE_TYPE \
                         and self._use_binary:
-                    batch.append(data)
-                    continue
+                    problem = binary_message_problem(data)
+                    if problem is None:
+                        batch.append(data)
+                        continue
+                    if batch:  # what the client sent before the bad one is good
+                        self.relay(batch)
+                        batch = []
+                    self.refuse(problem)
+                    break
                 if batch:
                     self.relay(batch)
                     batch = []
-                self._dispatch(data)
+                problem = self._dispatch(data)
+                if problem is not None:
+                    self.refuse(problem)
+                    break
             if batch:
                 self.relay(batch)
+
+        def refuse(self, problem: str) -> None:
+            """Drop a malformed message and disconnect its sender, with one line: it reaches
+            no other client."""
+            self.relaying = False
+            self.running = False
+            print(f"hub: client {self._ws.name} sent a malformed message ({problem}): dropped, "
+                  "client disconnected", file=sys.stderr, flush=True)
+            try:
+                self._ws.socket.shutdown(socket.SHUT_RDWR)
+            except OSError:
+                pass
 
         def relay(self, batch: list) -> None:
             """Binary frames (in order) to every other client, each stamped with the hub's time
@@ -275,27 +411,46 @@ def relay_protocol():
                                is_fd=bool(flags & IS_FD), bitrate_switch=bool(flags & IS_BRS),
                                error_state_indicator=bool(flags & IS_ESI), data=data[15:])
 
-        def _dispatch(self, data) -> None:
-            """Anything else as upstream's loop handles it (JSON frames, periodic tasks)."""
+        def _dispatch(self, data) -> str | None:
+            """Anything else as upstream's loop handles it (JSON frames, periodic tasks); the
+            reason if the message is malformed (not a frame's fields, or not a CAN frame)."""
+            try:
+                return self._dispatch_event(data)
+            except (TypeError, ValueError, KeyError, AttributeError) as exc:
+                return f"{type(exc).__name__}: {exc}"[:120]
+
+        def _dispatch_event(self, data) -> str | None:
             import json
 
             import can
 
             if isinstance(data, bytearray):
-                event = self._parse(data) if data and data[0] == BINARY_MESSAGE_TYPE else None
+                if data and data[0] == BINARY_MESSAGE_TYPE:  # binary, but the JSON protocol
+                    problem = binary_message_problem(data)
+                    if problem is not None:
+                        return problem
+                    event = self._parse(data)
+                else:
+                    event = None
             else:
                 try:
                     event = json.loads(data)
                 except ValueError:
-                    return
+                    return None
                 if isinstance(event, dict) and event.get("type") == "message":
                     event = can.Message(**event["payload"])
             if event is None:
-                return
+                return None
             if isinstance(event, can.Message):
+                problem = message_problem(event)
+                if problem is not None:
+                    return problem
                 self.bus.send(event)
             elif isinstance(event, dict) and event.get("type") == "periodic_start":
                 msg = can.Message(**event["payload"]["msg"])
+                problem = message_problem(msg)
+                if problem is not None:
+                    return problem
                 arb_id = msg.arbitration_id
                 if arb_id in self._send_tasks:
                     self._send_tasks[arb_id].modify_data(msg)
@@ -306,8 +461,19 @@ def relay_protocol():
                 task = self._send_tasks.pop(event["payload"], None)
                 if task is not None:
                     task.stop()
+            return None
 
     return RelayWebSocket, RelayProtocol
+
+
+def message_problem(msg) -> str | None:
+    """Why a can.Message from a JSON client is not a frame a CAN bus could carry, or None."""
+    n = len(msg.data)
+    if msg.arbitration_id < 0 or msg.arbitration_id > (EFF_MASK if msg.is_extended_id else SFF_MASK):
+        return f"identifier 0x{msg.arbitration_id:x} out of range"
+    if n > MAX_DLC and not (msg.is_fd and n in FD_LENGTHS):
+        return f"{n} data bytes is no {'CAN FD' if msg.is_fd else 'classic CAN'} length"
+    return None
 
 
 def safe_handler(base):

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import math
 import sys
+import time
 
 import can
 
@@ -36,6 +37,8 @@ from tools.harness.proc import (OneLineParser, add_bus_arguments, exit_now, posi
 PERIOD_MESSAGE = "WHEEL_SPEEDS"  # the plant's last frame of a period; its cycle time is the period
 #: Clean ends of a websocket (RFC 6455 status codes): normal closure, going away.
 CLEAN_CLOSE = (1000, 1001)
+#: s the logger goes on taking frames after it was told to stop (what was still queued).
+DRAIN_S = 2.0
 
 
 class _WriteError(Exception):
@@ -169,14 +172,31 @@ def main(argv=None) -> int:
         except OSError as exc:  # the file's, not the bus's (a lost hub is OSError too)
             raise _WriteError(exc) from None
 
+    def recv(timeout: float):
+        """The next frame, or None; a message that is no frame (python-can cannot make one of
+        it: more than 64 bytes, say) is counted and skipped, it does not end the log."""
+        nonlocal malformed
+        while True:
+            try:
+                return bus.recv(timeout=timeout)
+            except ValueError:
+                malformed += 1
+
+    malformed = 0
     try:
         while not stop["now"]:
-            msg = bus.recv(timeout=0.05)
+            msg = recv(0.05)
             if msg is not None:
                 log(msg)
-        # drain what is still queued after the stop request
-        while (msg := bus.recv(timeout=0.05)) is not None:
+        # drain what is still queued after the stop request, for DRAIN_S at most: a sender
+        # that keeps going would keep the log open for ever
+        drain_end = time.monotonic() + DRAIN_S
+        while (msg := recv(0.05)) is not None:
             log(msg)
+            if time.monotonic() > drain_end:
+                print(f"logger: frames still arriving {DRAIN_S:g} s after the stop (a sender "
+                      "that did not stop); the log ends here", file=sys.stderr)
+                break
     except _WriteError as exc:
         status = write_error(exc.args[0])
     except Exception as exc:  # noqa: BLE001 - the bus has gone (hub killed): keep what we have
@@ -195,6 +215,9 @@ def main(argv=None) -> int:
             if status != 4:
                 status = write_error(exc)
         close_bus(bus)
+    if malformed:
+        print(f"logger: {malformed} message(s) on the bus were no CAN frame: skipped",
+              file=sys.stderr)
     write_report(args.stats, counts)
     return status
 

@@ -7,6 +7,8 @@ client listens."""
 from __future__ import annotations
 
 import base64
+import contextlib
+import io
 import json
 import os
 import socket
@@ -276,3 +278,46 @@ def test_a_nodes_receiver_skips_a_malformed_message_from_another_hub(hub):
         assert recv.malformed == 1
     finally:
         close_bus(bus)
+
+
+def test_bad_clients_on_a_live_run_leave_the_stop_nominal(tmp_path):
+    """On the hub of a real `abs-sim run`: a client that never reads is connected from the
+    start; after the 240th WHEEL_SPEEDS (t about 1.2 s) one client sends a truncated message
+    and another a 100-byte frame. The stop is bit-identical to `simulate` and exit 0 (before:
+    every node dropped off the bus, exit 2; and the non-reader could stall the bus)."""
+    from tests.test_attacks import _free_port
+    from tests.test_system import _cli_start, _finish, _wait_until
+    from tools.cli import main
+
+    port = _free_port()
+    proc = _cli_start(["run", "--scenario", "paper", "--json", "--hub-port", str(port),
+                       "--log", str(tmp_path / "run.log")], tmp_path)
+    clients = []
+    try:
+        work = _wait_until(lambda: list(tmp_path.glob("abs-run-*")), 60, "the work directory")[0]
+        _wait_until(lambda: (work / "go").exists(), 60, "the start of the run")
+        clients.append(RawClient(port, rcvbuf=1024))  # never reads
+        rx = can.Bus(interface="remote", channel=f"ws://127.0.0.1:{port}/")
+        try:
+            seen = 0
+            while seen < 240:
+                m = rx.recv(30)
+                assert m is not None, "the run's frames did not arrive"
+                seen += m.arbitration_id == 0x100  # WHEEL_SPEEDS
+            for bad in (b"\x01" + bytes(9), frame(0x300, bytes(100), flags=FD | BRS)):
+                c = RawClient(port)
+                clients.append(c)
+                c.send(bad)
+        finally:
+            close_bus(rx)
+    finally:
+        done = _finish(proc)
+        for c in clients:
+            c.close()
+    assert done.rc == 0, done.err
+    r = json.loads(done.out)
+    out = io.StringIO()
+    with contextlib.redirect_stdout(out):
+        assert main(["simulate", "--scenario", "paper", "--json"]) == 0
+    assert r["stopping_distance_m"] == json.loads(out.getvalue())["stopping_distance_m"]
+    assert r["failsafe_entries"] == 0 and r["plant_fallback_periods"] == 0

@@ -35,7 +35,7 @@ from dbc.bus import can_id
 from dbc.codec import Codec
 from dbc.frames import EFF_FLAG, RTR_FLAG
 from ecu.node import INPUTS
-from tools.harness.launcher import Children, LaunchError, SystemConfig, run_system
+from tools.harness.launcher import Children, LaunchError, RunFailed, SystemConfig, run_system
 
 ROOT = Path(__file__).resolve().parents[1]
 DBC = Path(dbc.__file__).parent / "abs.dbc"
@@ -420,10 +420,12 @@ def test_crashed_ecu_stops_every_process(launcher_tmp):
     killer = threading.Thread(target=kill_ecu, daemon=True)
     killer.start()
     try:
-        with pytest.raises(LaunchError, match=r"ecu exited with status -9") as exc:
+        # killed from outside, while starting or during the run: a failed run (exit 1), not a
+        # usage error
+        with pytest.raises(RunFailed, match=r"ecu was killed by SIGKILL (while starting|during "
+                                            r"the run)"):
             run_system(SystemConfig(scenario="paper", log=str(launcher_tmp / "r.log"),
                                     timeout=60), children=children)
-        assert "ecu exited with status" in str(exc.value)  # while starting or during the run
         assert killed["pid"] == dict(children.procs)["ecu"].pid
         _assert_all_gone(children)
     finally:
@@ -437,7 +439,8 @@ def _at_work(proc: subprocess.Popen, log: Path) -> dict[int, str]:
     plant runs its loop; a signal that lands while the launcher is still inside Popen for
     the plant is another matter); their pids and command lines."""
     def under_way():
-        kids = _children_of(proc.pid)
+        # the nodes (python -m ...), not the launcher's work-directory guardian (python -c)
+        kids = {pid: c for pid, c in _children_of(proc.pid).items() if " -m " in c}
         started = len(kids) == 4 and any(" -m plant " in c for c in kids.values())
         return kids if started and log.exists() and log.stat().st_size > 0 else None
 

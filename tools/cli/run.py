@@ -80,7 +80,7 @@ def log_file(path: str) -> None:
 
 def _do_run(args) -> int:
     from tools.harness.closedloop import attach_onboard, theta_meta, trace_from_rows
-    from tools.harness.launcher import LaunchError, ReplyTimeout, fault_meta, run_system
+    from tools.harness.launcher import LaunchError, ReplyTimeout, RunFailed, fault_meta, run_system
 
     sc = scenario(args.scenario)
     warn_grade_without_drive(sc, args.controller)
@@ -101,7 +101,7 @@ def _do_run(args) -> int:
               file=sys.stderr)
     try:
         result = run_system(system_config(args, parsed, bus))
-    except ReplyTimeout as exc:  # not a usage error: the run went wrong, say so in one line
+    except (ReplyTimeout, RunFailed) as exc:  # not a usage error: the run went wrong, one line
         print(f"abs-sim: {exc}", file=sys.stderr)
         return 1
     except LaunchError as exc:

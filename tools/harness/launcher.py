@@ -47,6 +47,11 @@ class LaunchError(Exception):
     """The system could not run to the end: one line for the user."""
 
 
+class RunFailed(LaunchError):
+    """A child died during the run (killed from outside, crashed): the run failed, exit status
+    1 with one line, as a FAILSAFE does; not a usage error."""
+
+
 class ReplyTimeout(LaunchError):
     """Lockstep: no reply to a period within the reply timeout (a node paused or gone); the
     run stopped rather than go on with stale commands (exit status 1, not a usage error)."""
@@ -190,6 +195,9 @@ def _wait_ready(path: Path, proc: subprocess.Popen, name: str) -> None:
     deadline = time.monotonic() + START_TIMEOUT
     while not path.exists():
         if proc.poll() is not None:
+            if proc.returncode < 0:  # killed from outside: the run failed, not the options
+                raise RunFailed(_died(name, proc.returncode).replace("during the run",
+                                                                     "while starting"))
             raise LaunchError(f"{name} exited with status {proc.returncode} while starting")
         if time.monotonic() > deadline:
             raise LaunchError(f"{name} did not open its bus within {START_TIMEOUT:.0f} s")
@@ -302,9 +310,61 @@ def run_system(cfg: SystemConfig, children: Children | None = None) -> dict:
             log_lock.close()
 
 
+def _died(name: str, status: int) -> str:
+    """One line for a child that ended during the run: its status, or the signal that ended it."""
+    if status < 0:
+        try:
+            how = f"was killed by {signal.Signals(-status).name}"
+        except ValueError:
+            how = f"was killed by signal {-status}"
+    else:
+        how = f"exited with status {status}"
+    return f"{name} {how} during the run: no KPIs"
+
+
+def _guard_work_dir(work: Path) -> int | None:
+    """A small process of its own that removes `work` once this launcher has ended, however it
+    ends (a SIGKILL too): it waits on a pipe whose only write end this process holds, so
+    the read returns when the launcher is gone, then retries the removal while the children
+    (SIGTERMed by their death signal) write their last reports. The write end's fd, or None
+    (ABS_SIM_KEEP_WORK set: the work directory is kept)."""
+    if os.environ.get("ABS_SIM_KEEP_WORK"):
+        return None
+    r, w = os.pipe()
+    code = ("import os, shutil, sys, time\n"
+            "fd, path = int(sys.argv[1]), sys.argv[2]\n"
+            "while os.read(fd, 1):\n    pass\n"
+            "for _ in range(40):\n"
+            "    shutil.rmtree(path, ignore_errors=True)\n"
+            "    if not os.path.exists(path):\n        break\n"
+            "    time.sleep(0.25)\n")
+    try:
+        subprocess.Popen([sys.executable, "-c", code, str(r), str(work)], pass_fds=(r,),
+                         start_new_session=True, stdin=subprocess.DEVNULL,
+                         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    except OSError:
+        os.close(w)
+        w = None
+    finally:
+        os.close(r)
+    return w
+
+
 def _run_system(cfg: SystemConfig, children: Children | None) -> dict:
-    """run_system with the log locked."""
+    """run_system with the log locked; the work directory is removed on every way out."""
     work = Path(tempfile.mkdtemp(prefix="abs-run-"))
+    guard = _guard_work_dir(work)
+    try:
+        return _run_in(work, cfg, children)
+    finally:
+        if not os.environ.get("ABS_SIM_KEEP_WORK"):
+            shutil.rmtree(work, ignore_errors=True)
+        if guard is not None:
+            os.close(guard)  # the guardian ends (nothing left to remove)
+
+
+def _run_in(work: Path, cfg: SystemConfig, children: Children | None) -> dict:
+    """The run, its children's files in `work`."""
     children = Children() if children is None else children
     result: dict = {"work_dir": str(work)}
     # SIGTERM / SIGHUP end the run as Ctrl-C does (their default would leave the children)
@@ -394,7 +454,7 @@ def _run_system(cfg: SystemConfig, children: Children | None) -> dict:
             ignore = ("plant", *killed) if "hub" not in killed else tuple(n for n, _ in children.procs)
             crashed = children.early_exit(*ignore)
             if crashed is not None:
-                raise LaunchError(f"{crashed[0]} exited with status {crashed[1]} during the run")
+                raise RunFailed(_died(*crashed))
             if time.monotonic() > deadline:
                 raise LaunchError(f"the run did not finish within {cfg.timeout:g} s")
             time.sleep(0.05)
@@ -403,11 +463,11 @@ def _run_system(cfg: SystemConfig, children: Children | None) -> dict:
         # ECU, or a wrong key); the report says so (tools/analysis/report.py health) and exits 1
         answered_nothing = plant.returncode == 1 and (work / "plant.json").exists()
         if "plant" not in killed and plant.returncode != 0 and not (answered_nothing or timed_out):
-            raise LaunchError(f"plant exited with status {plant.returncode}")
+            raise RunFailed(_died("plant", plant.returncode))
         ignore = ("plant", *killed) if "hub" not in killed else tuple(n for n, _ in children.procs)
         crashed = children.early_exit(*ignore)
         if crashed is not None:
-            raise LaunchError(f"{crashed[0]} exited with status {crashed[1]} during the run")
+            raise RunFailed(_died(*crashed))
     finally:
         # a second Ctrl-C must not cut the stopping short (stop_all is bounded by GRACE)
         ignored = _set_handlers(dict.fromkeys((signal.SIGINT, signal.SIGTERM, signal.SIGHUP),
@@ -420,8 +480,6 @@ def _run_system(cfg: SystemConfig, children: Children | None) -> dict:
         path = work / f"{name}.json"
         if path.exists():
             result[name] = json.loads(path.read_text())
-    if not os.environ.get("ABS_SIM_KEEP_WORK"):  # the children's reports are read: tidy up
-        shutil.rmtree(work, ignore_errors=True)
     if timed_out:  # after the reports: an ECU that accepted nothing (wrong key) says why
         from dbc.rx import wrong_key
 

@@ -121,16 +121,21 @@ def _power_up(bus, node: PlantNode, recv, end_id: int, sent: dict, args) -> None
         node.brake_demand = demand
 
 
+def make_node(args, codec: Codec, key: bytes | None) -> PlantNode:
+    """The plant node of the process's options. Lockstep: a valve command only in the period
+    it answers; realtime: the reply may come a period late, so a command answering one of
+    the last TIMEOUT_PERIODS periods is applied (counted as late)."""
+    return PlantNode(load_scenario(args.scenario), args.reference, args.period, ideal=args.ideal,
+                     codec=codec, actuator=args.ideal_actuator, key=key,
+                     answer_age=0 if args.mode == "lockstep" else TIMEOUT_PERIODS,
+                     sensor_faults=sensor_faults(args.fault))
+
+
 def run(args, bus, key: bytes | None = None) -> dict:
     codec = Codec(key=key)
     if args.period is None:
         args.period = codec.by_name["WHEEL_SPEEDS"].cycle_time / 1000.0
-    # lockstep: a command only in the period it answers; realtime: the reply arrives a period
-    # late at worst, so a command answering one of the last TIMEOUT_PERIODS periods is applied
-    node = PlantNode(load_scenario(args.scenario), args.reference, args.period, ideal=args.ideal,
-                     codec=codec, actuator=args.ideal_actuator, key=key,
-                     answer_age=0 if args.mode == "lockstep" else TIMEOUT_PERIODS,
-                     sensor_faults=sensor_faults(args.fault))
+    node = make_node(args, codec, key)
     end_id = codec.by_name[END_OF_CYCLE].frame_id
     link = BusLink(args.fault, args.seed, codec.db, args.period, args.bitrate,
                    origin=node.cruise_periods * args.period)

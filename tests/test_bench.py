@@ -18,3 +18,12 @@ def test_realtime_run_times_no_import():
     r = json.loads(out.strip().splitlines()[-1])
     assert r["imported_in_run"] == []
     assert r["sim_s"] > 5.0 and r["wall_s"] > 0.0 and r["factor"] == r["sim_s"] / r["wall_s"]
+
+
+def test_bench_bus_identifiers_are_no_frame_of_the_dbc_and_not_diagnostic():
+    from dbc.codec import Codec
+    from tools.studies.bench_bus import PING, PONG
+
+    ids = {m.frame_id for m in Codec().db.messages}
+    for fid in (PING, PONG):
+        assert fid not in ids and not 0x700 <= fid <= 0x7FF, hex(fid)

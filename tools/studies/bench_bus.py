@@ -19,7 +19,10 @@ import can
 
 from dbc.bus import open_bus
 
-PING, PONG = 0x7E0, 0x7E8
+#: The ping and its echo: identifiers of no frame of the DBC and outside the diagnostic range
+#: 0x700-0x7FF (OBD-II's 0x7DF / 0x7E0-0x7EF and the UDS addresses vehicles put there), so a
+#: tester or a diagnostic node on the same bus is never answered by the bench.
+PING, PONG = 0x5E0, 0x5E8
 
 
 def echo(channel: str) -> int:

@@ -263,6 +263,15 @@ def write_key_file(path, key: bytes) -> None:
         os.close(fd)
 
 
+def _check_private(what: str, st: os.stat_result) -> None:
+    """A key's file (or named pipe) must be this user's and closed to group and others."""
+    if st.st_mode & 0o077:
+        raise KeyFileError(f"{what}: group or others may read or write it "
+                           f"(mode {stat.S_IMODE(st.st_mode):04o}); chmod 600 it")
+    if st.st_uid != os.geteuid():
+        raise KeyFileError(f"{what}: owned by another user (uid {st.st_uid})")
+
+
 def read_key_file(path) -> bytes:
     """The key in `path`; refused if it is not a regular file of 16 bytes owned by this user
     and unreadable and unwritable by group and others."""
@@ -274,11 +283,7 @@ def read_key_file(path) -> bytes:
         st = os.fstat(fd)
         if not stat.S_ISREG(st.st_mode):
             raise KeyFileError(f"{path}: not a regular file")
-        if st.st_mode & 0o077:
-            raise KeyFileError(f"{path}: group or others may read or write it "
-                               f"(mode {stat.S_IMODE(st.st_mode):04o}); chmod 600 it")
-        if st.st_uid != os.geteuid():
-            raise KeyFileError(f"{path}: owned by another user (uid {st.st_uid})")
+        _check_private(str(path), st)
         if st.st_size != KEY_BYTES:
             raise KeyFileError(f"{path}: a key file holds exactly {KEY_BYTES} bytes, "
                                f"this one {st.st_size}")
@@ -296,17 +301,32 @@ def send_key(fd: int, key: bytes) -> None:
 
 
 def key_from_fd(fd: int) -> bytes:
-    """Read exactly 16 key bytes from an inherited pipe; the fd stays open (the caller
-    may keep it, e.g. to notice the parent's end by EOF)."""
+    """The key from an inherited file descriptor, with the checks of read_key_file: a pipe
+    (the launcher's) or a regular file, this user's and closed to group and others, holding
+    exactly 16 bytes up to its end (the writer closes it after the key: a longer key is
+    refused, not cut to 16 bytes)."""
+    what = f"key fd {fd}"
+    try:
+        st = os.fstat(fd)
+    except OSError as exc:
+        raise KeyFileError(f"{what}: {exc.strerror}") from None
+    if not (stat.S_ISFIFO(st.st_mode) or stat.S_ISREG(st.st_mode)):
+        raise KeyFileError(f"{what}: not a pipe or a regular file")
+    _check_private(what, st)
     key = b""
-    while len(key) < KEY_BYTES:
+    while len(key) <= KEY_BYTES:
         try:
-            chunk = os.read(fd, KEY_BYTES - len(key))
+            chunk = os.read(fd, KEY_BYTES + 1 - len(key))
         except OSError as exc:
-            raise KeyFileError(f"key fd {fd}: {exc.strerror}") from None
+            raise KeyFileError(f"{what}: {exc.strerror}") from None
         if not chunk:
-            raise KeyFileError(f"key fd {fd}: closed after {len(key)} of {KEY_BYTES} key bytes")
+            break
         key += chunk
+    if len(key) < KEY_BYTES:
+        raise KeyFileError(f"{what}: closed after {len(key)} of {KEY_BYTES} key bytes")
+    if len(key) > KEY_BYTES:
+        raise KeyFileError(f"{what}: more than {KEY_BYTES} bytes before its end (a key is "
+                           f"exactly {KEY_BYTES})")
     return key
 
 

@@ -3,6 +3,7 @@ protect/verify statuses, and the key file / key pipe rules."""
 from __future__ import annotations
 
 import os
+import socket
 import stat
 import subprocess
 import sys
@@ -348,12 +349,49 @@ def test_key_from_fd_through_a_pipe_in_two_writes():
     r, w = os.pipe()
     try:
         os.write(w, KEY[:5])
-        os.write(w, KEY[5:] + b"more")
+        os.write(w, KEY[5:])
+        os.close(w)
+        w = None
         assert secoc.key_from_fd(r) == KEY
-        assert os.read(r, 4) == b"more"  # exactly 16 bytes were taken; the fd stays open
     finally:
         os.close(r)
-        os.close(w)
+        if w is not None:
+            os.close(w)
+
+
+def test_key_from_fd_refuses_a_longer_key_instead_of_cutting_it():
+    r, w = os.pipe()
+    os.write(w, KEY + b"xy")  # 18 bytes
+    os.close(w)
+    try:
+        with pytest.raises(secoc.KeyFileError, match="more than 16 bytes"):
+            secoc.key_from_fd(r)
+    finally:
+        os.close(r)
+
+
+def test_key_from_fd_has_the_key_files_checks(tmp_path):
+    path = tmp_path / "key"
+    path.write_bytes(KEY)
+    path.chmod(0o644)
+    fd = os.open(path, os.O_RDONLY)
+    try:
+        with pytest.raises(secoc.KeyFileError, match="group or others may read"):
+            secoc.key_from_fd(fd)
+    finally:
+        os.close(fd)
+    path.chmod(0o600)
+    fd = os.open(path, os.O_RDONLY)
+    try:
+        assert secoc.key_from_fd(fd) == KEY
+    finally:
+        os.close(fd)
+    sock = socket.socket()
+    try:
+        with pytest.raises(secoc.KeyFileError, match="not a pipe or a regular file"):
+            secoc.key_from_fd(sock.fileno())
+    finally:
+        sock.close()
 
 
 def test_key_from_fd_refuses_a_short_key():

@@ -69,6 +69,7 @@ class _Slot:
         self.last_ok: float | None = None
         self.timed_out = False
         self.accepted = 0
+        self.secoc_failures = {secoc.AUTH: 0, secoc.FRESHNESS: 0}  # this message's
         self.window = [False] * COUNTER_WINDOW  # counter anomaly of each of the last frames
         self.window_pos = 0
         self.window_errors = 0
@@ -113,6 +114,7 @@ class RxValidator:
                 verdict = self.verifier.verify(slot.layout.data_id, data)
                 if verdict != secoc.OK:
                     self.counts[verdict] += 1
+                    slot.secoc_failures[verdict] += 1
                     return verdict
             data = data[:AUTHENTIC_BYTES]
         if slot.layout.data_id:
@@ -166,12 +168,36 @@ def count_accepted(counts: dict, validator: RxValidator, frame_id: int, status: 
         counts[name] = counts.get(name, 0) + 1
 
 
+#: More authentication or freshness failures than this of one message in one run are an
+#: attack, or a node with another key, and fail the run (docs/RELIABILITY.md). A genuine
+#: sender never fails: CAN's own CRC drops a frame hit on the wire, and its next freshness
+#: value is accepted.
+SECOC_FAILURE_LIMIT = 3
+
+
 def secoc_report(validator: RxValidator) -> dict | None:
-    """A node's SecOC counts for its report: {"accepted", "auth", "freshness"}; None if off."""
+    """A node's SecOC counts for its report: {"accepted", "auth", "freshness", and "by_message":
+    {name: {"auth", "freshness"}} of the messages that failed}; None if off."""
     v = validator.verifier
     if v is None:
         return None
-    return {"accepted": v.accepted, "auth": v.counts[AUTH], "freshness": v.counts[FRESHNESS]}
+    by_message = {slot.name: {"auth": slot.secoc_failures[AUTH],
+                              "freshness": slot.secoc_failures[FRESHNESS]}
+                  for slot in validator.slots.values() if any(slot.secoc_failures.values())}
+    return {"accepted": v.accepted, "auth": v.counts[AUTH], "freshness": v.counts[FRESHNESS],
+            "by_message": by_message}
+
+
+def secoc_attacks(node: str, report: dict | None) -> list[str]:
+    """One line per message of `node` whose SecOC failures exceed SECOC_FAILURE_LIMIT."""
+    lines = []
+    for name, n in sorted(((report or {}).get("by_message") or {}).items()):
+        total = n["auth"] + n["freshness"]
+        if total > SECOC_FAILURE_LIMIT:
+            lines.append(f"{node}: {name} failed SecOC {total} times ({n['auth']} authentication, "
+                         f"{n['freshness']} freshness; more than {SECOC_FAILURE_LIMIT} is an attack "
+                         "or a node with another key): every such frame was dropped")
+    return lines
 
 
 def wrong_key(report: dict | None) -> str | None:

@@ -17,6 +17,7 @@ others can read it); --no-secoc (unsafe) turns authentication off.
 """
 from __future__ import annotations
 
+import argparse
 import statistics
 import sys
 import time
@@ -26,12 +27,26 @@ from dbc.bus import BusError, close_bus, frame_receiver, open_bus, send_frames
 from dbc.rx import secoc_report, wrong_key
 from dbc.secoc import KeyFileError
 from ecu.calibration import DEFAULT_CALIBRATION
+from ecu.numbers import decimal
 from ecu.node import ECU_KINDS, TRIGGER, EcuNode
 from ecu.settings import apply_settings
 from tools.harness.faults import FaultError, node_faults
 from tools.harness.link import BusLink, EcuPort
 from tools.harness.proc import (OneLineParser, add_bus_arguments, add_key_arguments, exit_now, node_key,
                         non_negative_number, positive_number, stop_flag, write_report)
+
+
+def reference(text: str) -> str:
+    """argparse type of --reference: the plant's choices (plant/road_observer.py parse_source);
+    the ECU only tells onboard (its own estimate) from the others (REFERENCE_SLIP read)."""
+    if text in ("onboard", "table", "optimizer"):
+        return text
+    if text.startswith("fixed:"):
+        value = decimal(text[len("fixed:"):])
+        if value is not None and 0.0 < value < 1.0:
+            return text
+    raise argparse.ArgumentTypeError(f"must be table, optimizer, onboard or fixed:X with 0 < X < 1, "
+                                     f"got {text!r}")
 
 
 def parse(argv):
@@ -54,9 +69,11 @@ def parse(argv):
                         "from the brake (abs-sim run passes it)")
     p.add_argument("--ecu-set", action="append", default=[], metavar="NAME=VALUE",
                    help="override one calibration value in its SI unit (repeatable; ecu/settings.py)")
-    p.add_argument("--onboard", action="store_true",
-                   help="the ODAFNC estimates its own reference slip (ecu/*/peak_slip.py) and reads "
-                        "no REFERENCE_SLIP (abs-sim run --reference onboard)")
+    p.add_argument("--reference", type=reference, default="onboard",
+                   help="table | optimizer | onboard | fixed:X, as the plant's --reference and abs-sim "
+                        "run's (default: onboard): onboard, the ODAFNC estimates its own reference "
+                        "slip (ecu/*/peak_slip.py) and reads no REFERENCE_SLIP; any other, it reads "
+                        "the plant's REFERENCE_SLIP")
     add_key_arguments(p)
     return p.parse_args(argv)
 
@@ -143,7 +160,7 @@ def main(argv=None) -> int:
     stop = stop_flag()
     if args.ready:
         open(args.ready, "w").close()
-    node = EcuNode(args.ecu, cal, key=key, onboard=args.onboard)
+    node = EcuNode(args.ecu, cal, key=key, onboard=args.reference == "onboard")
     sent: dict[str, int] = {}
     try:
         stats = run(args, bus, node, stop, sent)
@@ -158,8 +175,11 @@ def main(argv=None) -> int:
     close_bus(bus)
     write_report(args.stats, stats)
     problem = wrong_key(stats["secoc"])
+    if problem is None and stats["secoc"] is not None and not stats["secoc"]["accepted"]:
+        problem = "nothing authenticated arrived: no input was ever valid"
     if problem:
         print(f"ecu: {problem}", file=sys.stderr)
+        return 1
     return 0
 
 

@@ -48,8 +48,10 @@ def parse(argv):
     p = OneLineParser(prog="python -m plant", description=__doc__.splitlines()[0])
     add_bus_arguments(p)
     p.add_argument("--scenario", default="paper", help="built-in name or .toml file (default: paper)")
-    p.add_argument("--reference", default="table", help="table | optimizer | onboard | fixed:X (default: table); onboard: "
-                        "no REFERENCE_SLIP is sent (the ECU estimates it)")
+    p.add_argument("--reference", default="onboard",
+                   help="table | optimizer | onboard | fixed:X, as the ECU's --reference and abs-sim "
+                        "run's (default: onboard): onboard, no REFERENCE_SLIP is sent (the ECU "
+                        "estimates it); give the ECU the same")
     p.add_argument("--ideal", action="store_true", help="the ideal baseline: no ECU on the bus")
     p.add_argument("--ideal-actuator", action="store_true",
                    help="the actuator bound (full build, then ideal tracking per wheel): no ECU")
@@ -210,9 +212,33 @@ def run(args, bus, key: bytes | None = None) -> dict:
             "missed_cycles": missed, "bus_lost_at": bus_lost_at, "reply_timeout_at": timed_out,
             "reply_timeout_s": args.reply_timeout, "stale_commands_refused": node.stale_refused,
             "late_commands_applied": node.late_applied,
+            "ecu_diag_heard": node.diag_frames, "ecu_fault_reason": node.fault_reason,
             "sent": {str(k): v for k, v in sent.items()},
             "rx_counts": node.rx.counts, "secoc": secoc_report(node.rx),
             **link.report("plant")}
+
+
+#: ECU_DIAG.FaultReason: a bit per input the ECU found invalid or missing (ecu/firmware/mode.py
+#: VALID_*; the plant loads no ECU code, tests/test_plant_process.py checks the two agree)
+FAULT_REASON_INPUTS = ((1, "WHEEL_SPEEDS"), (2, "LONG_ACCEL"), (4, "REFERENCE_SLIP"),
+                       (8, "BRAKE_DEMAND"))
+
+
+def no_command_reason(result: dict, reference: str) -> str:
+    """One line on why no valve command arrived: no ECU heard at all, or an ECU that answers but
+    waits for an input (its ECU_DIAG's FaultReason), the two nodes' --reference disagreeing."""
+    heard = result.get("ecu_diag_heard", 0)
+    if not heard:
+        return ("the ECU never answered: no valve command and no ECU_DIAG arrived (is it on the "
+                "same bus? python-can's virtual interface is private to each process)")
+    reason = result.get("ecu_fault_reason", 0)
+    missing = [name for bit, name in FAULT_REASON_INPUTS if reason & bit]
+    line = (f"the ECU answered {heard} cycle(s) but sent no valve command: it waits for "
+            f"{', '.join(missing) or 'nothing it names'} (ECU_DIAG.FaultReason {reason})")
+    if "REFERENCE_SLIP" in missing and reference == "onboard":
+        line += ("; this plant sends no REFERENCE_SLIP (--reference onboard) while the ECU reads "
+                 "one: give both nodes the same --reference")
+    return line
 
 
 def main(argv=None) -> int:
@@ -249,8 +275,7 @@ def main(argv=None) -> int:
             print(f"plant: {result['missed_cycles']} lockstep ECU cycle(s) missed (no ECU_DIAG within "
                   "the reply timeout)", file=sys.stderr)
         if result["valve_commands_accepted"] == 0:
-            print("plant: the ECU never answered: no valve command arrived (is it on the same bus? "
-                  "python-can's virtual interface is private to each process)", file=sys.stderr)
+            print(f"plant: {no_command_reason(result, args.reference)}", file=sys.stderr)
             return 1
     return 0
 

@@ -95,6 +95,10 @@ class PlantNode:
         self.v_est = math.nan  # the ECU's ECU_REFSPEED: vehicle speed (m/s) and acceleration
         self.accel_est = math.nan
         self.sensor_fault = 0  # ECU_DIAG.SensorFault
+        # ECU_DIAG frames accepted and the last one's FaultReason (the ECU's invalid inputs):
+        # what the ECU said when no valve command came (unauthenticated: for the message only)
+        self.diag_frames = 0
+        self.fault_reason = 0
         self.k = 0
         self.y_m = 0.0
         self.demand = 1.0  # full braking from t = 0 (the paper's scenario)
@@ -190,6 +194,8 @@ class PlantNode:
         elif name == "ECU_DIAG":
             self.mode = self.rx.raw("ECU_DIAG", "Mode")
             self.sensor_fault = self.rx.raw("ECU_DIAG", "SensorFault")
+            self.diag_frames += 1
+            self.fault_reason = self.rx.raw("ECU_DIAG", "FaultReason")
         elif name == "ECU_REFSPEED":
             est = self.sig["ECU_REFSPEED"]
             self.v_est = est["VehicleSpeedEstimate"].to_si(self.rx.raw(name, "VehicleSpeedEstimate"))

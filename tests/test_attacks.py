@@ -158,7 +158,9 @@ def test_an_earlier_runs_frames_replayed_through_the_hub_never_give_a_silent_res
             while proc.poll() is None and sent < 20 * len(replayed):
                 fid, data = replayed[sent % len(replayed)]
                 try:
-                    bus.send(can.Message(arbitration_id=fid, data=data, is_extended_id=False))
+                    fd = len(data) > 8  # the secured frames are CAN FD (a classic frame has 8 bytes)
+                    bus.send(can.Message(arbitration_id=fid, data=data, is_extended_id=False,
+                                         is_fd=fd, bitrate_switch=fd))
                 except Exception:  # noqa: BLE001 - the hub has gone: the run is over
                     break
                 sent += 1
@@ -170,9 +172,16 @@ def test_an_earlier_runs_frames_replayed_through_the_hub_never_give_a_silent_res
     assert sent > 100, "the replay did not reach the run"
     assert not done.left
     # SecOC (the run's own fresh key): the earlier run's frames fail authentication, so the
-    # stop is the undisturbed one (issue 10, "Done when": within 1 % of nominal) and exit 0
-    assert done.rc == 0, done.err
+    # stop is the undisturbed one (within 1 % of nominal), and the attack is reported: one
+    # line per attacked message with its count, exit 1
+    assert done.rc == 1, done.err
     r = json.loads(done.out)
     assert abs(r["stopping_distance_m"] / NOMINAL - 1) < 0.01, done.err
     assert r["failsafe_entries"] == 0 and r["plant_fallback_periods"] == 0
+    failed = r["secoc_failures"]
+    assert set(failed["plant"]) == {"VALVE_CMD"} and set(failed["ecu"]) == {"WHEEL_SPEEDS"}
+    for node, name in (("plant", "VALVE_CMD"), ("ecu", "WHEEL_SPEEDS")):
+        n = failed[node][name]
+        assert f"{node}: {name} failed SecOC {n['auth'] + n['freshness']} times" in done.err
+    assert "the stop itself is unharmed" in done.err
     print(f"replayed {sent} frames; exit {done.rc}; {done.out[:200]} {done.err[-400:]}")

@@ -141,7 +141,11 @@ def test_a_wrong_key_gets_nothing_accepted_and_the_ecu_reports_it_in_ecu_rx_stat
     for fid, data in frames:
         sent += ecu.receive(fid, data)
     report = rx.secoc_report(ecu.rx)
-    assert report == {"accepted": 0, "auth": 120, "freshness": 0}
+    assert report == {"accepted": 0, "auth": 120, "freshness": 0, "by_message": {
+        name: {"auth": 40, "freshness": 0} for name in ("REFERENCE_SLIP", "BRAKE_DEMAND",
+                                                        "WHEEL_SPEEDS")}}
+    assert [line.split(" failed")[0] for line in rx.secoc_attacks("ecu", report)] == [
+        "ecu: BRAKE_DEMAND", "ecu: REFERENCE_SLIP", "ecu: WHEEL_SPEEDS"]
     assert "nothing accepted: 120 frames failed authentication" in rx.wrong_key(report)
     assert ecu.tick == 0 and sent == []  # never cycled: the trigger was never accepted
     # the counters go out in ECU_RX_STATS (16-bit AuthErrors / FreshnessErrors)
@@ -305,3 +309,36 @@ def test_inspect_counts_the_secoc_fields_and_with_the_key_verifies_them(tmp_path
     refused = _cli("inspect", str(log), "--key-file", str(key_file))
     assert refused.returncode == 2 and "group or others may read" in refused.stderr
     assert refused.stderr.count("\n") == 1
+
+
+def test_an_ecu_that_never_gets_an_authenticated_frame_exits_1(tmp_path):
+    """python -m ecu alone on a private bus, stopped by SIGTERM: nothing authenticated ever
+    arrived, so it says so and exits 1 (a node must not end as if it had run)."""
+    import signal
+
+    key = tmp_path / "key"
+    secoc.write_key_file(key, secoc.new_key())
+    ready = tmp_path / "ready"
+    proc = subprocess.Popen([sys.executable, "-m", "ecu", "--interface", "virtual", "--channel",
+                             "alone", "--key-file", str(key), "--ready", str(ready)], cwd=ROOT,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        from tests.test_system import _wait_until
+
+        _wait_until(ready.exists, 60, "the ECU's bus")
+        proc.send_signal(signal.SIGTERM)
+        out, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == 1, err
+    assert "ecu: nothing authenticated arrived" in err and "Traceback" not in err
+
+
+def test_secoc_failures_of_one_message_up_to_the_limit_are_not_an_attack():
+    report = {"by_message": {"VALVE_CMD": {"auth": rx.SECOC_FAILURE_LIMIT, "freshness": 0}}}
+    assert rx.secoc_attacks("plant", report) == []
+    report["by_message"]["VALVE_CMD"]["freshness"] = 1
+    line, = rx.secoc_attacks("plant", report)
+    assert line.startswith(f"plant: VALVE_CMD failed SecOC {rx.SECOC_FAILURE_LIMIT + 1} times")

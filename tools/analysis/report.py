@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 
+from dbc.rx import secoc_attacks, wrong_key
 from tools.analysis.tables import render, table
 
 
@@ -38,6 +39,10 @@ def kpi_rows(k: dict) -> list[tuple[str, str]]:
         rows.append(("FAILSAFE after the stop", fmt(k["failsafe_after_stop"])))
     if k.get("late_commands_applied"):  # realtime: one period of actuation delay each
         rows.append(("late commands applied", fmt(k["late_commands_applied"], " periods")))
+    for node, by_message in (k.get("secoc_failures") or {}).items():
+        for name, n in by_message.items():
+            rows.append((f"SecOC failures {node} {name}",
+                         f"{n['auth']} authentication, {n['freshness']} freshness"))
     if k.get("vehicle_speed_error_rms") is not None:
         rows.append(("vehicle speed error RMS", fmt(k["vehicle_speed_error_rms"])))
     if k.get("slip_overshoot_at_jumps") is not None:
@@ -90,8 +95,6 @@ def health(k: dict, has_ecu: bool, failsafe: int, secoc_nodes: dict | None = Non
     `secoc_nodes`: {node: its SecOC report (dbc/rx.py secoc_report) or None}; a node that
     accepted nothing while frames failed their MAC (a wrong key) is the one line, since
     everything else that went wrong follows from it."""
-    from dbc.rx import wrong_key
-
     keys = [f"{node}: {line}" for node, rep in (secoc_nodes or {}).items()
             if (line := wrong_key(rep))]
     if keys:
@@ -112,6 +115,11 @@ def health(k: dict, has_ecu: bool, failsafe: int, secoc_nodes: dict | None = Non
     if k.get("stale_commands_refused"):
         problems.append(f"{k['stale_commands_refused']} period(s) whose latest valve command answered "
                         "another period: refused, valves de-energised (plain braking) instead")
+    attacks = [line for node, rep in (secoc_nodes or {}).items() for line in secoc_attacks(node, rep)]
+    if attacks:
+        nominal = not problems and k.get("stopping_distance_m") is not None
+        problems += [line + ("; the stop itself is unharmed" if nominal else "")
+                     for line in attacks]
     return problems
 
 
@@ -134,6 +142,10 @@ def run_kpis(trace, cfg, has_ecu: bool) -> dict:
         k["secoc"] = trace.meta.get("secoc", True)  # False: --no-secoc, frames not authenticated
     if getattr(trace, "onboard_s_hat", None) is not None:  # --reference onboard
         k["optimal_slip_error_rms"] = onboard_error(trace)
+    failures = {node: rep["by_message"] for node, rep in (trace.meta.get("secoc_nodes") or {}).items()
+                if rep and rep.get("by_message")}
+    if failures:  # SecOC failures per receiving node and message (none in a clean run)
+        k["secoc_failures"] = failures
     if "faults" in trace.meta:  # what the faults did
         k["faults"] = trace.meta["faults"]
         k["rejected_frames"] = {"ecu": trace.meta.get("ecu_rejected_frames"),

@@ -414,7 +414,7 @@ def _run_in(work: Path, cfg: SystemConfig, children: Children | None) -> dict:
                                          "--stats", str(work / "ecu.json"),
                                          "--ready", str(work / "ecu.ready"), *secoc_args,
                                          # onboard: the ECU's own y_m, no REFERENCE_SLIP read
-                                         *(["--onboard"] if cfg.reference == "onboard" else [])],
+                                         "--reference", cfg.reference],
                                  key=keys["ecu"])
         # the plant starts too (its imports overlap), but sends only once the others listen
         plant_args = ["plant", *bus_args, *fault_args, "--scenario", cfg.scenario,

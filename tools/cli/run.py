@@ -62,8 +62,9 @@ def system_config(args, parsed, bus):
 
 
 def log_file(path: str) -> None:
-    """--log names a regular file, or none yet in a folder that exists: a FIFO without a
-    reader (or a device) would block the logger in open() with no message; UsageError."""
+    """--log names a file (or a character device: /dev/null, /dev/full), or none yet in a folder
+    that exists: a FIFO without a reader would block the logger in open() with no message;
+    UsageError."""
     try:
         st = os.stat(path)
     except FileNotFoundError:
@@ -73,9 +74,9 @@ def log_file(path: str) -> None:
         return
     except OSError as exc:
         raise UsageError(f"--log {path}: {exc.strerror or exc}") from None
-    if not stat.S_ISREG(st.st_mode):
-        raise UsageError(f"--log {path}: not a regular file (a FIFO or device would block the "
-                         "logger); give a file name")
+    if stat.S_ISFIFO(st.st_mode) or stat.S_ISSOCK(st.st_mode) or stat.S_ISDIR(st.st_mode):
+        raise UsageError(f"--log {path}: a FIFO, socket or folder, not a file (a FIFO without a "
+                         "reader would block the logger for ever); give a file name")
 
 
 def _do_run(args) -> int:

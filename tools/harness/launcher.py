@@ -338,14 +338,19 @@ def _guard_work_dir(work: Path) -> int | None:
             "    shutil.rmtree(path, ignore_errors=True)\n"
             "    if not os.path.exists(path):\n        break\n"
             "    time.sleep(0.25)\n")
+    # signals held back during the fork, as in Children.start: a Ctrl-C landing in the
+    # interpreter's at-fork handlers would be swallowed there and the run would go on
+    held = signal.pthread_sigmask(signal.SIG_BLOCK, _HELD)
     try:
         subprocess.Popen([sys.executable, "-c", code, str(r), str(work)], pass_fds=(r,),
                          start_new_session=True, stdin=subprocess.DEVNULL,
-                         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+                         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                         preexec_fn=lambda: signal.pthread_sigmask(signal.SIG_SETMASK, held))
     except OSError:
         os.close(w)
         w = None
     finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, held)
         os.close(r)
     return w
 

@@ -516,3 +516,32 @@ def test_piped_text_is_plain_and_its_columns_never_run_together(system_run, tmp_
     for ln in rows:
         assert len(ln.split()) == len(MESSAGE_COLUMNS), ln
         assert all(re.fullmatch(r"[A-Z_]+|0x[0-9a-f]+|-?\d+(\.\d+)?|-", f) for f in ln.split()), ln
+
+
+def test_a_log_of_two_runs_is_refused_in_one_line(tmp_path):
+    """Two runs back to back (the plant's SimTime starts again) gave a negative stopping
+    distance with exit 0; now one line naming where the second run starts, exit 2."""
+    golden = (Path(__file__).parent / "data" / "golden_ecu.log").read_text()
+    two = tmp_path / "two.log"
+    two.write_text(golden + golden)
+    second = len(golden.splitlines()) + 1
+    done = subprocess.run([sys.executable, "-m", "tools.cli", "inspect", str(two)], cwd=ROOT,
+                          capture_output=True, text=True, timeout=120)
+    assert done.returncode == 2 and done.stdout == ""
+    assert done.stderr.startswith(f"abs-sim: error: {two}: holds 2 runs") and "Traceback" not in done.stderr
+    first = next(i for i, line in enumerate(golden.splitlines(), 1) if " 401#" in line)
+    assert f"lines {first}, {second + first - 1}" in done.stderr
+
+
+def test_a_stray_simtime_of_another_run_is_not_a_second_run(tmp_path):
+    """One forged or stray PLANT_TRUTH_B with SimTime 0 in the middle does not split the log."""
+    lines = (Path(__file__).parent / "data" / "golden_ecu.log").read_text().splitlines()
+    stray = next(line for line in lines if " 401#" in line)  # the first: SimTime 0
+    mid = len(lines) // 2
+    one = tmp_path / "one.log"
+    one.write_text("\n".join(lines[:mid] + [stray] + lines[mid:]) + "\n")
+    from tools.analysis.inspection.analysis import runs_in
+
+    assert len(runs_in(inspect_log.read_log(one), Codec().db)) == 1
+    assert len(runs_in(inspect_log.read_log(Path(__file__).parent / "data" / "golden_ecu.log"),
+                       Codec().db)) == 1

@@ -11,7 +11,7 @@ from tools.analysis.inspection.attack import attack_signs
 from tools.analysis.inspection.columns import MODE_NAMES, fault_names
 from tools.analysis.inspection.kpis import kpis_of
 from tools.analysis.inspection.periods import message_stats, periods, sim_timeouts
-from tools.analysis.inspection.reading import LogData
+from tools.analysis.inspection.reading import LogData, LogError
 from tools.analysis.inspection.replay import replay
 
 
@@ -49,9 +49,49 @@ def secoc_counts(log: LogData, db, key: bytes | None = None) -> dict:
     return out
 
 
+#: A run in a log: at least this many PLANT_TRUTH_B frames whose SimTime rises step by step.
+MIN_RUN_FRAMES = 20
+#: The largest SimTime step (s) between two frames of one run (PLANT_TRUTH_B comes every
+#: 10 ms; a lost frame or two, or a drive, leave it far below this).
+MAX_STEP = 1.0
+#: Candidate runs kept at once (a fuzzer's stray frames each open one).
+MAX_CHAINS = 64
+
+
+def runs_in(log: LogData, db) -> list[int]:
+    """The frame indices at which a run starts. Each PLANT_TRUTH_B extends the run whose last
+    SimTime it follows by a step in (0, MAX_STEP], else it opens a candidate; a candidate of
+    MIN_RUN_FRAMES frames is a run. So a second run (SimTime from 0 again) counts, and a stray
+    or forged frame in the middle of one neither splits it nor counts."""
+    msg = db.get_message_by_name("PLANT_TRUTH_B")
+    sig = msg.get_signal_by_name("SimTime").name
+    chains: list[list] = []  # [first frame index, last SimTime, frames]
+    for i, f in enumerate(log.frames):
+        if f.arbitration_id != msg.frame_id or f.extended or len(f.data) != msg.length:
+            continue
+        t = msg.decode(f.data, decode_choices=False)[sig]
+        fits = [c for c in chains if 0.0 < t - c[1] <= MAX_STEP]
+        if fits:
+            chain = min(fits, key=lambda c: t - c[1])
+            chain[1] = t
+            chain[2] += 1
+            continue
+        if len(chains) >= MAX_CHAINS:  # forget the shortest candidate
+            chains.remove(min(chains, key=lambda c: c[2]))
+        chains.append([i, t, 1])
+    return sorted(c[0] for c in chains if c[2] >= MIN_RUN_FRAMES)
+
+
 def analyse(log: LogData, db, key: bytes | None = None) -> Inspection:
     """Message statistics, the per-period signals and the KPIs of a log (with the run's
-    SecOC `key`, the control frames verified too)."""
+    SecOC `key`, the control frames verified too); LogError for a log of several runs."""
+    starts = runs_in(log, db)
+    if len(starts) > 1:
+        lines = ", ".join(str(log.frames[i].line if log.frames[i].line is not None else i + 1)
+                          for i in starts)
+        raise LogError(f"{log.path}: holds {len(starts)} runs (the plant's SimTime starts again "
+                       f"at {'lines' if log.frames[0].line is not None else 'frames'} {lines}): "
+                       "inspect one run per log")
     r = replay(log, db)
     warnings = r.warnings
     in_order = [m for m in sorted(db.messages, key=lambda m: m.frame_id) if m.name in r.stats]

@@ -3,7 +3,7 @@
 Lockstep: the frames off the bus go to the node's period function through
 tools/harness/link.py (`EcuPort`, `BusLink`), the same as in `abs-sim simulate`: a
 cycle runs when WHEEL_SPEEDS arrives; with --fault (bus faults,
-tools/harness/faults.py) the frames of each plant period are collected up to the
+tools/harness/faults/) the frames of each plant period are collected up to the
 plant's WHEEL_SPEEDS, the third node's frames (the first ones of the period;
 their number follows from the same seed) are kept apart, the injector acts
 on the plant's frames, and the cycle runs on the ECU's period clock. Realtime: a cycle runs on the ECU's own
@@ -27,8 +27,9 @@ from dbc.bus import BusError, close_bus, frame_receiver, open_bus, send_frames
 from dbc.rx import secoc_report, wrong_key
 from dbc.secoc import KeyFileError
 from ecu.calibration import DEFAULT_CALIBRATION
+from ecu import registry
+from ecu.node import TRIGGER, EcuNode
 from ecu.numbers import decimal
-from ecu.node import ECU_KINDS, TRIGGER, EcuNode
 from ecu.settings import apply_settings
 from tools.harness.faults import FaultError, node_faults
 from tools.harness.link import BusLink, EcuPort
@@ -52,8 +53,10 @@ def reference(text: str) -> str:
 def parse(argv):
     p = OneLineParser(prog="python -m ecu", description=__doc__.splitlines()[0])
     add_bus_arguments(p)
-    p.add_argument("--ecu", choices=ECU_KINDS, default="fixed",
-                   help="fixed (firmware), float (reference), or a baseline")
+    p.add_argument("--ecu", choices=registry.names(), default="fixed",
+                   help="the controller, any registered one (ecu/registry.py): fixed (the "
+                        "firmware ODAFNC), float (its float64 reference), a baseline or an "
+                        "installed plug-in's name")
     p.add_argument("--mode", choices=("lockstep", "realtime"), default="lockstep",
                    help="lockstep: a cycle per WHEEL_SPEEDS (default); realtime: its own period clock")
     p.add_argument("--period", type=positive_number, default=DEFAULT_CALIBRATION.period,
@@ -61,7 +64,7 @@ def parse(argv):
     p.add_argument("--stats", help="write counts and timing (JSON) here on exit")
     p.add_argument("--ready", help="touch this file once the bus is open")
     p.add_argument("--fault", action="append", default=[], metavar="KIND[:ARGS]",
-                   help="bus fault on the frames this node receives (lockstep only; tools/harness/faults.py)")
+                   help="bus fault on the frames this node receives (lockstep only; tools/harness/faults/)")
     p.add_argument("--seed", type=int, default=0, help="seed of the fault injector")
     p.add_argument("--fault-origin", type=non_negative_number, default=0.0, metavar="S",
                    help="s of the run before the brake application (the scenario's cruise_s, "
@@ -153,14 +156,14 @@ def main(argv=None) -> int:
     try:
         args.fault = node_faults(args.fault, args.mode)
         key = node_key(args, "ecu")  # the key before the bus (bad options are reported first)
+        node = EcuNode(args.ecu, cal, key=key, onboard=args.reference == "onboard")  # a plug-in may not load
         bus = open_bus(args.interface, args.channel, args.bitrate)
-    except (KeyFileError, FaultError, BusError) as exc:
+    except (KeyFileError, FaultError, BusError, registry.RegistryError) as exc:
         print(f"ecu: {exc}", file=sys.stderr)
         return 2
     stop = stop_flag()
     if args.ready:
         open(args.ready, "w").close()
-    node = EcuNode(args.ecu, cal, key=key, onboard=args.reference == "onboard")
     sent: dict[str, int] = {}
     try:
         stats = run(args, bus, node, stop, sent)

@@ -3,7 +3,7 @@
 Lockstep: send the period's frames, collect the ECU's cycle (its ECU_DIAG
 closes it), and hand them to the node's period function through
 tools/harness/link.py (`BusLink.to_plant`, as `abs-sim simulate` does), which
-advances the plant one period. With --fault (bus faults, tools/harness/faults.py)
+advances the plant one period. With --fault (bus faults, tools/harness/faults/)
 the plant process also transmits the third node's frames (flood, spoof,
 fuzz) ahead of its own in each period, and hears them itself; the ECU's
 frames pass the fault injector before the plant's receive validation.
@@ -30,6 +30,7 @@ from dbc.codec import Codec
 from dbc.rx import secoc_report, wrong_key
 from dbc.secoc import KeyFileError
 from dbc.rx import TIMEOUT_PERIODS
+from plant.bounds import NAMES as BOUND_NAMES, make_bound
 from plant.node import PlantNode
 from plant.scenario import ScenarioError, load_scenario
 from tools.harness.faults import FaultError, node_faults, sensor_faults
@@ -52,9 +53,8 @@ def parse(argv):
                    help="table | optimizer | onboard | fixed:X, as the ECU's --reference and abs-sim "
                         "run's (default: onboard): onboard, no REFERENCE_SLIP is sent (the ECU "
                         "estimates it); give the ECU the same")
-    p.add_argument("--ideal", action="store_true", help="the ideal baseline: no ECU on the bus")
-    p.add_argument("--ideal-actuator", action="store_true",
-                   help="the actuator bound (full build, then ideal tracking per wheel): no ECU")
+    p.add_argument("--bound", choices=BOUND_NAMES,
+                   help="run a bound instead of listening to an ECU (plant/bounds.py): no ECU on the bus")
     p.add_argument("--mode", choices=("lockstep", "realtime"), default="lockstep",
                    help="lockstep: wait for each ECU cycle (default); realtime: paced by the wall clock")
     p.add_argument("--period", type=positive_number, default=None,
@@ -80,7 +80,7 @@ def parse(argv):
                    help="print simulated time, speed and ECU mode to stderr as it runs")
     p.add_argument("--fault", action="append", default=[], metavar="KIND[:ARGS]",
                    help="bus fault on the frames this node receives, or a third node it "
-                        "transmits for (lockstep only; tools/harness/faults.py)")
+                        "transmits for (lockstep only; tools/harness/faults/)")
     p.add_argument("--seed", type=int, default=0, help="seed of the fault injector")
     add_key_arguments(p)
     return p.parse_args(argv)
@@ -127,8 +127,8 @@ def make_node(args, codec: Codec, key: bytes | None) -> PlantNode:
     """The plant node of the process's options. Lockstep: a valve command only in the period
     it answers; realtime: the reply may come a period late, so a command answering one of
     the last TIMEOUT_PERIODS periods is applied (counted as late)."""
-    return PlantNode(load_scenario(args.scenario), args.reference, args.period, ideal=args.ideal,
-                     codec=codec, actuator=args.ideal_actuator, key=key,
+    return PlantNode(load_scenario(args.scenario), args.reference, args.period,
+                     bound=make_bound(args.bound) if args.bound else None, codec=codec, key=key,
                      answer_age=0 if args.mode == "lockstep" else TIMEOUT_PERIODS,
                      sensor_faults=sensor_faults(args.fault))
 
@@ -150,7 +150,7 @@ def run(args, bus, key: bytes | None = None) -> dict:
     timed_out = None  # the simulated time of the period no reply came to (--on-reply-timeout stop)
     stop = stop_flag()  # SIGTERM, and Ctrl-C as SIGTERM: the trace is still written
     recv = frame_receiver(bus) if bus is not None else None  # (can_id, payload) or None
-    if bus is not None and args.mode == "realtime" and not (args.ideal or args.ideal_actuator):
+    if bus is not None and args.mode == "realtime" and not args.bound:
         _power_up(bus, node, recv, end_id, sent, args)
     start = time.monotonic()
     own = node.outgoing()  # period 0's frames
@@ -166,7 +166,7 @@ def run(args, bus, key: bytes | None = None) -> dict:
             if bus is not None:
                 _send(bus, wire + own, sent)
             # else: no bus any more, the frames go nowhere
-            if bus is not None and args.mode == "lockstep" and not (args.ideal or args.ideal_actuator):
+            if bus is not None and args.mode == "lockstep" and not args.bound:
                 # the ECU answers within reply_timeout; once it has missed, wait only
                 # miss_timeout, and after ten misses in a row not at all (it is gone)
                 wait = (args.reply_timeout if not missed_last else
@@ -270,7 +270,7 @@ def main(argv=None) -> int:
               f"within --reply-timeout {args.reply_timeout:g} s (a node paused or gone): run stopped",
               file=sys.stderr)
         return REPLY_TIMEOUT_STATUS
-    if not args.ideal and not args.ideal_actuator:
+    if not args.bound:
         if result["missed_cycles"]:
             print(f"plant: {result['missed_cycles']} lockstep ECU cycle(s) missed (no ECU_DIAG within "
                   "the reply timeout)", file=sys.stderr)

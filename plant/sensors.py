@@ -28,19 +28,19 @@ white noise `accel_noise` rms per sample.
 
 All parameters: `SensorParams` (docs/ASSUMPTIONS.md, "Sensors"); scenario
 keys in the `[sensors]` table (plant/scenario.py). Noise is seeded (`seed`),
-one stream per sensor. Faults of the sensors (tools/harness/faults.py kinds
-wheel-dead, wheel-noise, wheel-dropout, accel-stuck) are `SensorFault`s
-applied here.
+one stream per sensor. A fault of the sensors (a `SensorFault`: the
+tools/harness/faults/ kinds wheel-dead, wheel-noise, wheel-dropout,
+accel-stuck) acts through one hook: its `act(sensors)`, called once at its start.
 """
 from __future__ import annotations
 
 import math
 import random
 from dataclasses import dataclass
+from typing import Protocol
 
+from dbc.wheels import HALF
 from plant.params import GRAVITY
-
-WHEELS = ("front", "rear")
 
 
 @dataclass(frozen=True)
@@ -63,15 +63,13 @@ class SensorParams:
 DEFAULT_SENSORS = SensorParams()
 
 
-@dataclass(frozen=True)
-class SensorFault:
-    """A fault of one sensor from `start` (s): wheel-dead, wheel-noise (sigma rad/s),
-    wheel-dropout (the dropout speed raised to `value` m/s), accel-stuck (frozen output)."""
+class SensorFault(Protocol):
+    """A fault of the sensors from `start` (s): `act` sets it on the sensors, once."""
 
-    kind: str
-    wheel: int = 0  # 0 front, 1 rear (wheel faults)
-    value: float = 0.0
-    start: float = 0.0
+    start: float
+
+    def act(self, sensors: Sensors) -> None:
+        """Set the failure (a sensor's `dead`, `noise`, `dropout_omega`, the accelerometer's `stuck`)."""
 
 
 class WheelSensor:
@@ -156,21 +154,20 @@ class Accelerometer:
 
 
 class Sensors:
-    """Both wheel-speed sensors and the accelerometer of one run, with their faults."""
+    """One wheel-speed sensor per wheel and the accelerometer of one run, with their faults."""
 
-    def __init__(self, params: SensorParams, radius: float, omega0: tuple[float, float],
-                 grade: float, period: float, faults: tuple[SensorFault, ...] = ()) -> None:
+    def __init__(self, params: SensorParams, radius: float, omega0: tuple[float, ...],
+                 grade: float, period: float, faults: tuple[SensorFault, ...] = (),
+                 wheels: tuple[str, ...] = HALF) -> None:
+        """`omega0` and `wheels` (dbc/wheels.py positions, which seed the noise streams):
+        one entry per wheel."""
         self.params = params
         self.period = period
         self.faults = tuple(faults)
         self._pending = list(self.faults)
-        streams = [random.Random(f"{params.seed}:{name}") for name in ("front", "rear", "accel")]
-        dropout = [None, None]
-        for f in self.faults:
-            if f.kind == "wheel-dropout":
-                dropout[f.wheel] = f.value
-        self.wheels = [WheelSensor(params, radius, omega0[i], streams[i], dropout[i]) for i in (0, 1)]
-        self.accel = Accelerometer(params, grade, period, streams[2])
+        streams = [random.Random(f"{params.seed}:{name}") for name in wheels + ("accel",)]
+        self.wheels = [WheelSensor(params, radius, w0, rng) for w0, rng in zip(omega0, streams)]
+        self.accel = Accelerometer(params, grade, period, streams[-1])
         self.omega = tuple(omega0)
         self.long_accel = self.accel.value
 
@@ -181,15 +178,11 @@ class Sensors:
             if f.start > 0 and t + 1e-12 < f.start:
                 continue
             self._pending.remove(f)
-            if f.kind == "wheel-dead":
-                self.wheels[f.wheel].dead = True
-            elif f.kind == "wheel-noise":
-                self.wheels[f.wheel].noise = f.value
-            elif f.kind == "accel-stuck":
-                self.accel.stuck = self.accel.value
+            f.act(self)
 
     def advance(self, t0: float, omega0, omega1, v0: float, v1: float) -> None:
         """The plant went from (omega0, v0) at t0 to (omega1, v1) one period later."""
         self._start_faults(t0)
-        self.omega = tuple(self.wheels[i].advance(t0, self.period, omega0[i], omega1[i]) for i in (0, 1))
+        self.omega = tuple(sensor.advance(t0, self.period, w0, w1)
+                           for sensor, w0, w1 in zip(self.wheels, omega0, omega1))
         self.long_accel = self.accel.advance((v1 - v0) / self.period)

@@ -8,13 +8,15 @@ from __future__ import annotations
 
 import sys
 
+from ecu.registry import RegistryError
 from tools.harness.proc import OneLineParser
-from tools.cli import (bench, bench_bus, campaign, inspect, params, r13h, reproduce, run,
-                       simulate, sweep, timing)
+from tools.cli import (bench, bench_bus, campaign, controllers, faults, inspect, params, r13h, reproduce,
+                       run, simulate, sweep, timing)
 from tools.cli.common import UsageError, report_run
 
 #: The subcommands, in the order of `abs-sim --help`.
-SUBCOMMANDS = (simulate, run, reproduce, r13h, sweep, bench, bench_bus, campaign, params, timing, inspect)
+SUBCOMMANDS = (simulate, run, reproduce, r13h, sweep, bench, bench_bus, campaign, faults, params, timing,
+               inspect, controllers)
 #: The report of one run under its old name (tests and other callers import it from here).
 _report = report_run
 
@@ -50,7 +52,7 @@ def main(argv: list[str] | None = None) -> int:
         return exc.code if isinstance(exc.code, int) else 2
     try:
         return args.func(args)
-    except UsageError as exc:
+    except (UsageError, RegistryError) as exc:  # RegistryError: a plug-in that cannot be used
         print(f"abs-sim: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

@@ -18,18 +18,60 @@ import numpy as np
 from dbc import secoc
 from dbc.codec import Codec
 from dbc.rx import secoc_report
+from dbc.wheels import HALF, column_names
+from ecu import registry
 from ecu.calibration import DEFAULT_CALIBRATION, OdafncCalibration
 from ecu.node import EcuNode
-from plant.model import PlantInputs
-from plant.node import ROW_FIELDS, PlantNode
+from plant.bounds import BOUNDS as BOUND_SPECS, NAMES as BOUND_NAMES, TrackOnReach, make_bound
+from plant.node import PlantNode, row_fields
 from plant.scenario import Scenario
 from tools.harness.faults import DEFAULT_BITRATE, sensor_faults
 from tools.harness.link import BusLink
 
-CONTROLLERS = ("odafnc", "bang-bang", "no-abs", "ideal", "ideal-actuator", "threshold")
-#: The bounds: the plant alone, no ECU (plant/node.py).
-BOUNDS = ("ideal", "ideal-actuator")
-ECUS = ("fixed", "float")
+#: The bounds: the plant alone, no ECU (plant/bounds.py).
+BOUNDS = BOUND_NAMES
+#: The --ecu values: the implementations of a controller with several (odafnc: fixed, float).
+ECUS = registry.ecu_variants()
+
+
+def controller_names() -> tuple[str, ...]:
+    """Every --controller name: the registered ECU controllers (ecu/registry.py, installed
+    plug-ins included), then the bounds."""
+    return ecu_controllers() + BOUNDS
+
+
+def ecu_controllers() -> tuple[str, ...]:
+    """The --controller names that run in an ECU (every one but the bounds; a plug-in that
+    takes a bound's name is left out)."""
+    return tuple(name for name in registry.families() if name not in BOUNDS)
+
+
+def declares(controller: str, prop: str) -> bool:
+    """Whether `--controller controller` declares `prop` in its spec (ecu/contract.py:
+    is_abs, onboard_reference, allocation_free, has_theta); False for a bound."""
+    return controller not in BOUNDS and registry.declares(controller, prop)
+
+
+def ecu_variants(controller: str) -> tuple[str, ...]:
+    """The --ecu values `controller` tells apart (odafnc: fixed, float); () if it has one."""
+    return () if controller in BOUNDS else registry.variants(controller)
+
+
+def controller_table() -> tuple[list[dict], list[str]]:
+    """Every registered controller as a row (name, ecu, kind, description, declared
+    properties, source), the ECU's then the bounds', and one line per unusable plug-in."""
+    specs, problems = registry.specs()
+    problems += [f"controller plug-in {s.name!r}: the name of a bound; ignored"
+                 for s in specs if s.name in BOUNDS]
+    specs = [s for s in specs if s.name not in BOUNDS]
+    rows = [{"name": s.family, "ecu": s.variant or None, "kind": s.kind,
+             "description": s.description, "abs": s.is_abs, "allocation_free": s.allocation_free,
+             "onboard_reference": s.onboard_reference,
+             "source": registry.source(s.name)} for s in specs]
+    rows += [{"name": b.name, "ecu": None, "kind": b.kind, "description": b.description,
+              "abs": False, "allocation_free": False, "onboard_reference": False,
+              "source": "built-in"} for b in BOUND_SPECS]
+    return rows, problems
 
 
 @dataclass(frozen=True)
@@ -62,53 +104,56 @@ class RunConfig:
 class Trace:
     """Per-period samples of a run (arrays of equal length), SI units.
 
-    duty_dump, theta_norm and observer_error default to NaN where a source has none
-    (a trace rebuilt from a log without those frames); e1 and duty_hold are derived."""
+    Per-wheel arrays are (n, wheels): one column per wheel in the order of `wheels`
+    (dbc/wheels.py; the half car's front and rear). duty_dump, theta_norm and
+    observer_error default to NaN where a source has none (a trace rebuilt from a log
+    without those frames); e1 and duty_hold are derived."""
 
     t: np.ndarray
     v: np.ndarray
     x: np.ndarray
-    omega: np.ndarray  # (n, 2)
-    slip: np.ndarray  # (n, 2)
-    reference: np.ndarray  # (n, 2)
-    u: np.ndarray  # (n, 2) Pa/s
-    pressure: np.ndarray  # (n, 2) Pa
-    duty_build: np.ndarray  # (n, 2)
+    omega: np.ndarray  # (n, wheels)
+    slip: np.ndarray  # (n, wheels)
+    reference: np.ndarray  # (n, wheels)
+    u: np.ndarray  # (n, wheels) Pa/s
+    pressure: np.ndarray  # (n, wheels) Pa
+    duty_build: np.ndarray  # (n, wheels)
     mode: np.ndarray  # (n,)
     surface: np.ndarray  # (n,)
     segment_starts: tuple[float, ...] = ()
     stopped: bool = False
     meta: dict = field(default_factory=dict)
-    duty_dump: np.ndarray | None = None  # (n, 2), what the plant applied (VALVE_CMD)
-    theta_norm: np.ndarray | None = None  # (n, 2) Pa/s, ||theta|| from ECU_CTRL_*, held
-    observer_error: np.ndarray | None = None  # (n, 2) e_tilde_1 of (25) from ECU_CTRL_*, held
+    duty_dump: np.ndarray | None = None  # (n, wheels), what the plant applied (VALVE_CMD)
+    theta_norm: np.ndarray | None = None  # (n, wheels) Pa/s, ||theta|| from ECU_CTRL_*, held
+    observer_error: np.ndarray | None = None  # (n, wheels) e_tilde_1 of (25) from ECU_CTRL_*
     # issue 12: the ECU's estimates (ECU_REFSPEED; NaN without an ECU) and the sensors' readings
     v_est: np.ndarray | None = None  # (n,) m/s, the reference speed
     accel_est: np.ndarray | None = None  # (n,) m/s^2, the acceleration estimate
-    omega_meas: np.ndarray | None = None  # (n, 2) rad/s, the wheel-speed sensors (WHEEL_SPEEDS)
+    omega_meas: np.ndarray | None = None  # (n, wheels) rad/s, the wheel-speed sensors
     accel_meas: np.ndarray | None = None  # (n,) m/s^2, the accelerometer (LONG_ACCEL)
     sensor_fault: np.ndarray | None = None  # (n,) ECU_DIAG.SensorFault
     # --reference onboard in simulate: the ECU's own y_m and desired slip s_hat per period
     # (ecu/*/peak_slip.py; not on the bus); `reference` is then the plant's true optimum
-    onboard_y_m: np.ndarray | None = None  # (n, 2)
-    onboard_s_hat: np.ndarray | None = None  # (n, 2)
+    onboard_y_m: np.ndarray | None = None  # (n, wheels)
+    onboard_s_hat: np.ndarray | None = None  # (n, wheels)
+    wheels: tuple[str, ...] = HALF  # the positions of the per-wheel columns (dbc/wheels.py)
 
     def __post_init__(self) -> None:
         for name in ("duty_dump", "theta_norm", "observer_error", "omega_meas"):
             if getattr(self, name) is None:
-                setattr(self, name, np.full((len(self.t), 2), np.nan))
+                setattr(self, name, np.full((len(self.t), len(self.wheels)), np.nan))
         for name in ("v_est", "accel_est", "accel_meas", "sensor_fault"):
             if getattr(self, name) is None:
                 setattr(self, name, np.full(len(self.t), np.nan))
 
     @property
     def e1(self) -> np.ndarray:
-        """(n, 2) tracking error e_1 = y_m - lambda of (25), reference minus slip."""
+        """(n, wheels) tracking error e_1 = y_m - lambda of (25), reference minus slip."""
         return self.reference - self.slip
 
     @property
     def duty_hold(self) -> np.ndarray:
-        """(n, 2) fraction of the period with both valves closed: 1 - build - dump, >= 0."""
+        """(n, wheels) fraction of the period with both valves closed: 1 - build - dump, >= 0."""
         return np.clip(1.0 - self.duty_build - self.duty_dump, 0.0, 1.0)
 
 
@@ -126,50 +171,41 @@ def run(cfg: RunConfig) -> Trace:
 
     The plant node and the ECU node exchange their DBC frames in memory, in the
     order the lockstep mode of `abs-sim run` puts them on the bus."""
-    if cfg.controller not in CONTROLLERS:
-        raise ValueError(f"--controller must be one of {', '.join(CONTROLLERS)}, got {cfg.controller!r}")
+    names = controller_names()
+    if cfg.controller not in names:
+        raise ValueError(f"--controller must be one of {', '.join(names)}, got {cfg.controller!r}")
     cal = cfg.calibration
     key = (cfg.key if cfg.key is not None else secoc.new_key()) if cfg.secoc else None
     codec = Codec(key=key)  # both nodes' senders; the third node has its own, without the key
-    ideal = cfg.controller == "ideal"
-    actuator = cfg.controller == "ideal-actuator"
     lock_below = cal.cutoff_speed if (cfg.ideal_cutoff or cfg.track_on_reach) else -1.0
-    plant = PlantNode(cfg.scenario, cfg.reference, cal.period, cfg.max_substep, ideal=ideal,
-                      lock_below=lock_below, codec=codec, actuator=actuator, key=key,
+    bound = make_bound(cfg.controller, lock_below) if cfg.controller in BOUNDS else None
+    plant = PlantNode(cfg.scenario, cfg.reference, cal.period, cfg.max_substep, bound=bound,
+                      codec=codec, track=TrackOnReach(lock_below) if cfg.track_on_reach else None,
+                      delay_periods=cfg.delay_periods, key=key,
                       sensor_faults=sensor_faults(cfg.faults))
-    ecu = None if cfg.controller in BOUNDS else EcuNode(ecu_kind(cfg), cal, codec=codec, key=key,
-                                                        onboard=cfg.reference == "onboard")
-    pending = [PlantInputs((1.0, 1.0), (0.0, 0.0))] * cfg.delay_periods
+    ecu = None if bound is not None else EcuNode(ecu_kind(cfg), cal, codec=codec, key=key,
+                                                 onboard=cfg.reference == "onboard")
     n_max = int(round(cfg.max_time / cal.period)) + plant.cruise_periods  # max_time from t = 0
     link = BusLink(cfg.faults, cfg.seed, codec.db, cal.period, cfg.bitrate,
                    origin=plant.cruise_periods * cal.period)
-
-    def adjust(inputs: PlantInputs) -> PlantInputs:
-        if cfg.track_on_reach:
-            inputs = plant.track_on_reach(inputs)
-        if ecu is not None and not plant.ideal and cfg.delay_periods:
-            pending.append(inputs)
-            inputs = pending.pop(0)
-        return inputs
-
     frames = plant.outgoing()
     for k in range(n_max):
         if ecu is None:  # a bound: the plant alone
-            frames = plant.run_period([], adjust)
+            frames = plant.run_period([])
         else:
             wire = link.wire(k)  # the third node's frames go ahead of the plant's
             replies = link.to_ecu(ecu, k, wire + frames)
-            frames = link.to_plant(plant, k, frames, replies, adjust)
+            frames = link.to_plant(plant, k, frames, replies)
         if not frames:
             break
-    trace = trace_from_rows(plant.rows + [plant.final_row()], cfg, plant.stopped)
+    trace = trace_from_rows(plant.rows + [plant.final_row()], cfg, plant.stopped, plant.wheels)
     if ecu is not None and ecu.onboard:
         attach_onboard(trace, ecu.onboard_log)
     trace.meta["fallback_periods"] = plant.fallback_periods
     trace.meta["valve_commands_accepted"] = plant.valve_commands
     trace.meta["stale_commands_refused"] = plant.stale_refused
     trace.meta["missed_cycles"] = 0  # frames in memory: no reply can be missed
-    if actuator or cfg.track_on_reach:
+    if plant.tracking_from is not None:  # ideal-actuator, track_on_reach
         trace.meta["tracking_from_s"] = list(plant.tracking_from)
     if ecu is not None:
         trace.meta["ecu_rejected_frames"] = dict(ecu.rx.counts)
@@ -197,13 +233,14 @@ def attach_onboard(trace: Trace, log) -> None:
     trace.onboard_s_hat = np.array([r[1] for r in rows], dtype=float)
 
 
-def trace_from_rows(rows, cfg: RunConfig, stopped: bool) -> Trace:
-    """A Trace from the plant node's rows (plant/node.py ROW_FIELDS), in memory or from a file."""
+def trace_from_rows(rows, cfg: RunConfig, stopped: bool, wheels: tuple[str, ...] = HALF) -> Trace:
+    """A Trace from the plant node's rows (plant/node.py row_fields of `wheels`), in memory or
+    from a file."""
     a = np.array(rows, dtype=float)
-    col = {name: i for i, name in enumerate(ROW_FIELDS)}
+    col = {name: i for i, name in enumerate(row_fields(wheels))}
 
     def pair(name: str) -> np.ndarray:
-        return a[:, [col[name + "_f"], col[name + "_r"]]]
+        return a[:, [col[c] for c in column_names(name, wheels)]]
 
     return Trace(t=a[:, col["t"]], v=a[:, col["v"]], x=a[:, col["x"]], omega=pair("omega"),
                  slip=pair("slip"), reference=pair("ref"), u=pair("u"), pressure=pair("p"),
@@ -213,7 +250,7 @@ def trace_from_rows(rows, cfg: RunConfig, stopped: bool) -> Trace:
                  v_est=a[:, col["v_est"]], accel_est=a[:, col["accel_est"]],
                  omega_meas=pair("omega_meas"), accel_meas=a[:, col["accel_meas"]],
                  sensor_fault=a[:, col["sensor_fault"]],
-                 segment_starts=cfg.scenario.road().starts, stopped=stopped,
+                 segment_starts=cfg.scenario.road().starts, stopped=stopped, wheels=wheels,
                  meta={"scenario": cfg.scenario.name, "controller": cfg.controller,
                        "reference": cfg.reference, "ecu": cfg.ecu,
                        "surface_names": [seg.surface.name for seg in cfg.scenario.segments],
@@ -225,18 +262,17 @@ def theta_meta(cal: OdafncCalibration, initial, final) -> dict:
     lists of h = sets^2 values, None without an ODAFNC), and for the plots the rule grid
     (rule_centres_e1, rule_centres_e2: the centres of e_hat_1 (-) and e_hat_2 (1/s), rule
     i = i1 * sets + i2, ecu/floatref/fuzzy_basis.py) and theta_nominal, the nominal rule
-    table of (21) (initial_theta at theta0_scale 1), Pa/s."""
+    table of (21) (OdafncCalibration.initial_theta at theta0_scale 1), Pa/s."""
     if initial is None:
         return {"theta_initial": None, "theta_final": None}
     from dataclasses import replace
 
-    from ecu.floatref.controller import initial_theta
     from ecu.floatref.fuzzy_basis import FuzzyBasis
 
     if hasattr(cal, "theta0_scale"):  # the nominal table, whatever the start
         cal = replace(cal, theta0_scale=1.0)
     basis = FuzzyBasis(cal.sets_per_input, cal.e1_span, cal.e2_span)
     return {"theta_initial": initial, "theta_final": final,
-            "theta_nominal": [float(x) for x in initial_theta(basis, cal)],
+            "theta_nominal": [float(x) for x in cal.initial_theta()],
             "rule_centres_e1": [float(c) for c in basis.c1],
             "rule_centres_e2": [float(c) for c in basis.c2]}

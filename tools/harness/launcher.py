@@ -12,7 +12,7 @@ outlives the run. The children run in their own process groups, so a
 terminal's Ctrl-C reaches only the launcher, which stops them in order
 (the plant first, the hub last). On Linux each child also asks the kernel
 for SIGTERM when the launcher dies (prctl PR_SET_PDEATHSIG), so even a
-SIGKILL of the launcher leaves no process behind. Bus faults (--fault, tools/harness/faults.py) go to
+SIGKILL of the launcher leaves no process behind. Bus faults (--fault, tools/harness/faults/) go to
 the ECU and the plant with the seed; kill:PROC@T is carried out here, by
 polling the plant's simulated time every 50 ms. The log's timestamps are the
 simulated time in lockstep (SystemConfig.log_time "sim", tools/harness/logger.py
@@ -38,6 +38,9 @@ import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
+
+from ecu import registry
+from plant.bounds import NAMES as BOUND_NAMES
 
 GRACE = 5.0  # s between SIGTERM and SIGKILL
 START_TIMEOUT = 20.0  # s for a child to open its bus
@@ -77,7 +80,7 @@ class SystemConfig:
     announce: bool = False  # print the hub's address (for live viewers) to stderr
     extra_plant_args: list = field(default_factory=list)
     kills: tuple = ()  # (process name, simulated time s): SIGKILL it then (--fault kill:PROC@T)
-    faults: tuple = ()  # bus fault specs (tools/harness/faults.py), given to the ECU and the plant
+    faults: tuple = ()  # bus fault specs (tools/harness/faults/), given to the ECU and the plant
     seed: int = 0  # of the fault injectors
     hub_host: str = "127.0.0.1"  # the embedded hub's address: loopback unless asked otherwise
     ecu_settings: tuple = ()  # NAME=VALUE calibration overrides for the ECU (ecu/settings.py)
@@ -410,9 +413,9 @@ def _run_in(work: Path, cfg: SystemConfig, children: Children | None) -> dict:
                                            "--log", cfg.log,
                                            "--stats", str(work / "logger.json"),
                                            "--ready", str(work / "logger.ready")])
-        ideal = cfg.controller in ("ideal", "ideal-actuator")  # the bounds: no ECU
+        ideal = cfg.controller in BOUND_NAMES  # the bounds (plant/bounds.py): no ECU
         if not ideal:  # the ECU starts while the logger opens its bus
-            kind = cfg.ecu if cfg.controller == "odafnc" else cfg.controller
+            kind = registry.resolve(cfg.controller, cfg.ecu)  # a registered controller's name
             settings = [a for spec in cfg.ecu_settings for a in ("--ecu-set", spec)]
             ecu = children.start("ecu", ["ecu", *bus_args, *ecu_fault_args, *settings, "--ecu", kind,
                                          "--mode", cfg.mode,
@@ -432,7 +435,7 @@ def _run_in(work: Path, cfg: SystemConfig, children: Children | None) -> dict:
         if cfg.kills:
             plant_args += ["--time-file", str(work / "time")]
         if ideal:
-            plant_args.append("--" + cfg.controller)
+            plant_args += ["--bound", cfg.controller]
         if cfg.progress:
             plant_args.append("--progress")
         plant = children.start("plant", plant_args + secoc_args, key=keys["plant"])

@@ -49,8 +49,10 @@ def parse(argv):
     p = OneLineParser(prog="python -m plant", description=__doc__.splitlines()[0])
     add_bus_arguments(p)
     p.add_argument("--scenario", default="paper", help="built-in name or .toml file (default: paper)")
-    p.add_argument("--reference", default="table", help="table | optimizer | onboard | fixed:X (default: table); onboard: "
-                        "no REFERENCE_SLIP is sent (the ECU estimates it)")
+    p.add_argument("--reference", default="onboard",
+                   help="table | optimizer | onboard | fixed:X, as the ECU's --reference and abs-sim "
+                        "run's (default: onboard): onboard, no REFERENCE_SLIP is sent (the ECU "
+                        "estimates it); give the ECU the same")
     p.add_argument("--bound", choices=BOUND_NAMES,
                    help="run a bound instead of listening to an ECU (plant/bounds.py): no ECU on the bus")
     p.add_argument("--mode", choices=("lockstep", "realtime"), default="lockstep",
@@ -121,16 +123,21 @@ def _power_up(bus, node: PlantNode, recv, end_id: int, sent: dict, args) -> None
         node.brake_demand = demand
 
 
+def make_node(args, codec: Codec, key: bytes | None) -> PlantNode:
+    """The plant node of the process's options. Lockstep: a valve command only in the period
+    it answers; realtime: the reply may come a period late, so a command answering one of
+    the last TIMEOUT_PERIODS periods is applied (counted as late)."""
+    return PlantNode(load_scenario(args.scenario), args.reference, args.period,
+                     bound=make_bound(args.bound) if args.bound else None, codec=codec, key=key,
+                     answer_age=0 if args.mode == "lockstep" else TIMEOUT_PERIODS,
+                     sensor_faults=sensor_faults(args.fault))
+
+
 def run(args, bus, key: bytes | None = None) -> dict:
     codec = Codec(key=key)
     if args.period is None:
         args.period = codec.by_name["WHEEL_SPEEDS"].cycle_time / 1000.0
-    # lockstep: a command only in the period it answers; realtime: the reply arrives a period
-    # late at worst, so a command answering one of the last TIMEOUT_PERIODS periods is applied
-    node = PlantNode(load_scenario(args.scenario), args.reference, args.period,
-                     bound=make_bound(args.bound) if args.bound else None, codec=codec, key=key,
-                     answer_age=0 if args.mode == "lockstep" else TIMEOUT_PERIODS,
-                     sensor_faults=sensor_faults(args.fault))
+    node = make_node(args, codec, key)
     end_id = codec.by_name[END_OF_CYCLE].frame_id
     link = BusLink(args.fault, args.seed, codec.db, args.period, args.bitrate,
                    origin=node.cruise_periods * args.period)
@@ -205,9 +212,33 @@ def run(args, bus, key: bytes | None = None) -> dict:
             "missed_cycles": missed, "bus_lost_at": bus_lost_at, "reply_timeout_at": timed_out,
             "reply_timeout_s": args.reply_timeout, "stale_commands_refused": node.stale_refused,
             "late_commands_applied": node.late_applied,
+            "ecu_diag_heard": node.diag_frames, "ecu_fault_reason": node.fault_reason,
             "sent": {str(k): v for k, v in sent.items()},
             "rx_counts": node.rx.counts, "secoc": secoc_report(node.rx),
             **link.report("plant")}
+
+
+#: ECU_DIAG.FaultReason: a bit per input the ECU found invalid or missing (ecu/firmware/mode.py
+#: VALID_*; the plant loads no ECU code, tests/test_plant_process.py checks the two agree)
+FAULT_REASON_INPUTS = ((1, "WHEEL_SPEEDS"), (2, "LONG_ACCEL"), (4, "REFERENCE_SLIP"),
+                       (8, "BRAKE_DEMAND"))
+
+
+def no_command_reason(result: dict, reference: str) -> str:
+    """One line on why no valve command arrived: no ECU heard at all, or an ECU that answers but
+    waits for an input (its ECU_DIAG's FaultReason), the two nodes' --reference disagreeing."""
+    heard = result.get("ecu_diag_heard", 0)
+    if not heard:
+        return ("the ECU never answered: no valve command and no ECU_DIAG arrived (is it on the "
+                "same bus? python-can's virtual interface is private to each process)")
+    reason = result.get("ecu_fault_reason", 0)
+    missing = [name for bit, name in FAULT_REASON_INPUTS if reason & bit]
+    line = (f"the ECU answered {heard} cycle(s) but sent no valve command: it waits for "
+            f"{', '.join(missing) or 'nothing it names'} (ECU_DIAG.FaultReason {reason})")
+    if "REFERENCE_SLIP" in missing and reference == "onboard":
+        line += ("; this plant sends no REFERENCE_SLIP (--reference onboard) while the ECU reads "
+                 "one: give both nodes the same --reference")
+    return line
 
 
 def main(argv=None) -> int:
@@ -244,8 +275,7 @@ def main(argv=None) -> int:
             print(f"plant: {result['missed_cycles']} lockstep ECU cycle(s) missed (no ECU_DIAG within "
                   "the reply timeout)", file=sys.stderr)
         if result["valve_commands_accepted"] == 0:
-            print("plant: the ECU never answered: no valve command arrived (is it on the same bus? "
-                  "python-can's virtual interface is private to each process)", file=sys.stderr)
+            print(f"plant: {no_command_reason(result, args.reference)}", file=sys.stderr)
             return 1
     return 0
 

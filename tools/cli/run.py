@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import dataclasses
+import os
+import stat
 import sys
 
 from tools.harness.proc import bitrate, positive_number
@@ -60,9 +62,27 @@ def system_config(args, parsed, bus):
                         reply_timeout=args.reply_timeout, **extra)
 
 
+def log_file(path: str) -> None:
+    """--log names a file (or a character device: /dev/null, /dev/full), or none yet in a folder
+    that exists: a FIFO without a reader would block the logger in open() with no message;
+    UsageError."""
+    try:
+        st = os.stat(path)
+    except FileNotFoundError:
+        folder = os.path.dirname(path) or "."
+        if not os.path.isdir(folder):
+            raise UsageError(f"--log {path}: the folder {folder} does not exist") from None
+        return
+    except OSError as exc:
+        raise UsageError(f"--log {path}: {exc.strerror or exc}") from None
+    if stat.S_ISFIFO(st.st_mode) or stat.S_ISSOCK(st.st_mode) or stat.S_ISDIR(st.st_mode):
+        raise UsageError(f"--log {path}: a FIFO, socket or folder, not a file (a FIFO without a "
+                         "reader would block the logger for ever); give a file name")
+
+
 def _do_run(args) -> int:
     from tools.harness.closedloop import attach_onboard, theta_meta, trace_from_rows
-    from tools.harness.launcher import LaunchError, ReplyTimeout, fault_meta, run_system
+    from tools.harness.launcher import LaunchError, ReplyTimeout, RunFailed, fault_meta, run_system
 
     sc = scenario(args.scenario)
     warn_grade_without_drive(sc, args.controller)
@@ -71,6 +91,7 @@ def _do_run(args) -> int:
         raise UsageError(f"--hub-port must be 0..65535, got {args.hub_port}")
     if not args.log.endswith((".log", ".asc", ".blf")):
         raise UsageError(f"--log must end in .log (candump), .asc or .blf, got {args.log!r}")
+    log_file(args.log)
     plot_dir(args.plot)
     parsed = faults(args.fault)
     _no_double_kill(parsed)
@@ -82,7 +103,7 @@ def _do_run(args) -> int:
               file=sys.stderr)
     try:
         result = run_system(system_config(args, parsed, bus))
-    except ReplyTimeout as exc:  # not a usage error: the run went wrong, say so in one line
+    except (ReplyTimeout, RunFailed) as exc:  # not a usage error: the run went wrong, one line
         print(f"abs-sim: {exc}", file=sys.stderr)
         return 1
     except LaunchError as exc:

@@ -26,20 +26,47 @@ def runs() -> docs_tables.Runs:
 
 @pytest.fixture(scope="module")
 def committed() -> dict[tuple[str, str], str]:
+    return committed_blocks()
+
+
+#: The slow tables by the computation they share, each group checked in a test file of its
+#: own (tests/test_docs_*.py) so that the test workers share the work.
+SLOW_GROUPS = {
+    "reproduction": ("reproduce-beside-paper", "reproduce-gap", "reproduce-mu-jumps",
+                     "reproduce-threshold", "reproduce-cycle-rates", "reproduce-all"),
+    "estimators": ("reproduce-onboard", "reproduce-ablation"),
+    "studies": ("r13h", "campaign", "campaign-sensor", "campaign-attacks"),
+}
+FAST = tuple(name for name, t in docs_tables.TABLES.items() if not t.slow)
+
+
+def committed_blocks() -> dict[tuple[str, str], str]:
+    """Every generated block as committed, by (file, table name)."""
     out = {}
     for path in {t.path for t in docs_tables.TABLES.values()}:
         out.update({(path, k): v for k, v in docs_tables.blocks((ROOT / path).read_text()).items()})
     return out
 
 
-@pytest.mark.parametrize("name", list(docs_tables.TABLES))
-def test_committed_table_is_what_the_code_gives_now(name, runs, committed):
-    """Each generated block equals what `abs-sim docs --write` would write there now."""
+def check_table(name: str, runs: docs_tables.Runs, committed: dict) -> None:
+    """The committed block of table `name` equals what `abs-sim docs --write` writes now."""
     table = docs_tables.TABLES[name]
     assert (table.path, name) in committed, f"{table.path} has no generated block {name}"
     fresh = docs_tables.render([name], runs)[name]
     assert committed[(table.path, name)] == fresh, (
         f"{table.path}: table {name} is stale; run `abs-sim docs --write`")
+
+
+def test_every_table_is_checked_by_one_file():
+    slow = [n for group in SLOW_GROUPS.values() for n in group]
+    assert sorted(slow) == sorted(n for n, t in docs_tables.TABLES.items() if t.slow)
+    assert len(set(slow)) == len(slow)
+
+
+@pytest.mark.parametrize("name", FAST)
+def test_committed_table_is_what_the_code_gives_now(name, runs, committed):
+    """Each fast generated block equals what `abs-sim docs --write` would write there now."""
+    check_table(name, runs, committed)
 
 
 def test_every_block_names_a_table():

@@ -31,7 +31,7 @@ from plant.scenario import BUILTIN_NAMES, load_scenario
 from tools.analysis import params_report, timing
 from tools.analysis.kpi import pressure_cycle_rate
 from tools.analysis.report import kpi_table, run_kpis
-from tools.harness import faults
+from tools.harness.faults import registry as fault_registry
 from tools.harness.closedloop import RunConfig, run
 from tools.studies import campaign, r13h, reproduction
 
@@ -231,7 +231,7 @@ def _base(fault: str) -> str:
 
 def campaign_sensor(runs: Runs) -> str:
     """The sensor-fault rows of the campaign."""
-    kinds = faults.SENSOR_KINDS
+    kinds = {k.kind for k in fault_registry.kinds(fault_registry.SENSORS)}
     return campaign.markdown(_campaign_rows(runs, lambda f: _base(f).split(":")[0] in kinds)).rstrip("\n")
 
 
@@ -298,13 +298,9 @@ def dbc_frames(runs: Runs) -> str:
 
 
 def fault_kinds(runs: Runs) -> str:
-    """The fault kinds of `--fault KIND[:ARGS]` with their syntax (tools/harness/faults.py)."""
-    doc = faults.__doc__
-    start = doc.index("Kinds (")
-    body = doc[start:].split("\n", 2)[2]  # after the heading line and its blank line
-    body = body.split("\n\nThe bus-capacity model")[0]
-    return "```\n" + "\n".join(line[2:] if line.startswith("  ") else line
-                               for line in body.rstrip("\n").splitlines()) + "\n```"
+    """The fault kinds of `--fault KIND[:ARGS]` with their syntax (`abs-sim faults`, from the
+    registry of tools/harness/faults/)."""
+    return "```\n" + fault_registry.describe() + "\n```"
 
 
 def params(runs: Runs) -> str:
@@ -313,12 +309,9 @@ def params(runs: Runs) -> str:
 
 
 def calibration(runs: Runs) -> str:
-    """The calibration of every controller in one table (`abs-sim params`), once that table exists."""
-    render = getattr(params_report, "calibration_markdown", None)
-    if render is None:
-        return ("(The calibration table of every controller goes here, written by "
-                "tools/analysis/params_report.py `calibration_markdown()`.)")
-    return render().rstrip("\n")
+    """The calibration of every controller and block in one table each (`abs-sim params
+    --calibration`)."""
+    return params_report.calibration_markdown().rstrip("\n")
 
 
 @dataclass(frozen=True)

@@ -57,6 +57,24 @@ def check_table(name: str, runs: docs_tables.Runs, committed: dict) -> None:
         f"{table.path}: table {name} is stale; run `abs-sim docs --write`")
 
 
+def slow_group(group: str):
+    """The fixtures and the table test of one group of SLOW_GROUPS, for its own test file:
+    its `runs` (computed once for the file) and the committed blocks."""
+    @pytest.fixture(scope="module")
+    def runs() -> docs_tables.Runs:
+        return docs_tables.Runs()
+
+    @pytest.fixture(scope="module")
+    def committed() -> dict:
+        return committed_blocks()
+
+    @pytest.mark.parametrize("name", SLOW_GROUPS[group])
+    def test_committed_table_is_what_the_code_gives_now(name, runs, committed):
+        check_table(name, runs, committed)
+
+    return runs, committed, test_committed_table_is_what_the_code_gives_now
+
+
 def test_every_table_is_checked_by_one_file():
     slow = [n for group in SLOW_GROUPS.values() for n in group]
     assert sorted(slow) == sorted(n for n, t in docs_tables.TABLES.items() if t.slow)

@@ -9,14 +9,16 @@ default is a python-can-remote hub hosting a `virtual` bus on 127.0.0.1
 """
 from __future__ import annotations
 
+import json
 import random
 import select
+import socket
 import struct
-import sys
 
 import can
 
 from dbc.frames import EFF_MASK, FD_LENGTHS, MAX_DLC, SFF_MASK, make_can_id, split_can_id
+from dbc.remote import RemoteError, WebsocketClosed
 
 
 class BusError(Exception):
@@ -29,8 +31,6 @@ def open_bus(interface: str | None = None, channel: str | None = None,
     kwargs = {k: v for k, v in (("interface", interface), ("channel", channel),
                                 ("bitrate", bitrate)) if v is not None}
     kwargs.update(extra)
-    if kwargs.get("interface") == "remote":
-        import_can_remote()
     if kwargs.get("interface") == "socketcan":
         kwargs.setdefault("fd", True)  # the secured control frames are CAN FD (20 bytes)
     try:
@@ -42,34 +42,12 @@ def open_bus(interface: str | None = None, channel: str | None = None,
     return bus
 
 
-def import_can_remote() -> None:
-    """Import python-can-remote (as python-can's "remote" interface does) without reading the
-    system's CA certificates: at import its client builds ssl.create_default_context() (about
-    0.07 s of every node's and the hub's start, loading the CA store) and then turns all
-    verification off (check_hostname False, CERT_NONE), so those certificates are never
-    used; here that context is a plain TLS client context, given the same settings."""
-    if "can_remote.client" in sys.modules:
-        return
-    import ssl
-
-    default = ssl.create_default_context
-    ssl.create_default_context = lambda *args, **kw: ssl.SSLContext(ssl.PROTOCOL_TLS_CLIENT)
-    try:
-        import can_remote.client  # noqa: F401
-    except ImportError:  # not installed: python-can says so when the bus is opened
-        pass
-    finally:
-        ssl.create_default_context = default
-
-
 def _lighter_remote_client(bus) -> None:
     """The remote client's per-frame costs, frames unchanged: TCP_NODELAY on its socket (a
     lockstep node writes several small frames in a row and then waits for the answer), the
     websocket's client masking (RFC 6455 5.3) as one integer XOR instead of a Python loop
     over the bytes (upstream WebSocket.send_frame, otherwise the same frame), and buffered
     reads (send_frames and frame_receiver below use them)."""
-    import socket
-
     ws = getattr(bus.remote_protocol, "_ws", None)
     sock = getattr(ws, "socket", None)
     if ws is None or sock is None or not getattr(ws, "mask", False):
@@ -98,8 +76,6 @@ def _lighter_remote_client(bus) -> None:
                 ws.socket.sendall(head)
 
     ws.send_frame = send_frame
-
-    from can_remote.websocket import WebsocketClosed
 
     ws._rbuf = b""
 
@@ -240,10 +216,6 @@ def frame_receiver(bus):
 def _upstream_event(proto, data):
     """What upstream's RemoteProtocolBase.recv makes of a message already read: a frame as
     (can_id, payload), an error raised, anything else None."""
-    import json
-
-    from can_remote.protocol import RemoteError
-
     if isinstance(data, bytearray):
         return None
     try:

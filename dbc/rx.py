@@ -36,6 +36,8 @@ from dbc.codec import AUTHENTIC_BYTES, FastLayout
 
 #: A message is invalid when its last good frame is older than this many periods.
 TIMEOUT_PERIODS = 6
+#: The plant's frame that closes one of the ECU's periods in lockstep (ecu/node.py, the link).
+TRIGGER = "WHEEL_SPEEDS"
 #: Counter-anomaly window of a protected message: frames that passed the CRC, and how many
 #: REPEATED / WRONGSEQUENCE among them make it invalid (two senders alternate: half of them).
 COUNTER_WINDOW = 20

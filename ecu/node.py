@@ -32,8 +32,8 @@ scale factor is typed here (tests/test_scaling.py).
 from __future__ import annotations
 
 from dbc.codec import Codec
-from dbc.rx import (ACCEPTED, AUTH, CRC, DLC, FRESHNESS, REPEATED, SUSPECT, TIMEOUT, UNKNOWN,
-                    WRONGSEQUENCE, RxValidator)
+from dbc.rx import (ACCEPTED, AUTH, CRC, DLC, FRESHNESS, REPEATED, SUSPECT, TIMEOUT, TRIGGER,
+                    UNKNOWN, WRONGSEQUENCE, RxValidator)
 from dbc.secoc import Verifier
 from dbc.signals import message_signals
 from dbc.wheels import HALF, message_names, signal_names
@@ -43,7 +43,6 @@ from ecu.contract import Controller, ControllerInputs
 from ecu.firmware import mode as fw_modes
 from ecu.firmware.qformat import Q8_SHIFT, Q15_SHIFT
 
-TRIGGER = "WHEEL_SPEEDS"
 #: The ECU's inputs and their valid bits; ready() needs every one (issue 12: the
 #: accelerometer's LONG_ACCEL beside the wheel speeds, no vehicle speed).
 INPUTS = (("WHEEL_SPEEDS", fw_modes.VALID_WHEEL_SPEED),

@@ -72,7 +72,7 @@ def force_ratio_array(
     slip: np.ndarray, mu0: float, png: float, speed: float, locked_ratio: float = 0.0
 ) -> np.ndarray:
     """Vectorised eq. (2)-(4) for slip in (0, 1]; used for curves and optimisation."""
-    import numpy as np
+    import numpy as np  # on first use: a plant process needs none of it (0.14 s)
 
     s = np.clip(np.asarray(slip, dtype=float), 1e-9, 1.0)
     decay = np.exp(-png * speed * s / 100.0)
@@ -86,14 +86,14 @@ def force_ratio_array(
 @lru_cache(maxsize=None)
 def _grid():
     """The slip grid of optimal_slip's first search (made on first use)."""
-    import numpy as np
+    import numpy as np  # on first use: a plant process needs none of it (0.14 s)
 
     return np.linspace(1e-4, 1.0, 4001)
 
 
 def optimal_slip(mu0: float, png: float, speed: float, locked_ratio: float = 0.0) -> float:
     """Slip at the peak of F_x/N for this surface and speed (grid, then golden-section)."""
-    import numpy as np
+    import numpy as np  # on first use: a plant process needs none of it (0.14 s)
 
     grid = _grid()
     values = force_ratio_array(grid, mu0, png, speed, locked_ratio)
@@ -120,7 +120,7 @@ def optimal_slip(mu0: float, png: float, speed: float, locked_ratio: float = 0.0
 @lru_cache(maxsize=None)
 def _png_scan():
     """The PNG values calibrate_png scans for the smallest optimum (made on first use)."""
-    import numpy as np
+    import numpy as np  # on first use: a plant process needs none of it (0.14 s)
 
     return np.geomspace(1e-3, 1e4, 141)
 
@@ -135,7 +135,7 @@ def calibrate_png(mu0: float, target_slip: float, speed: float, locked_ratio: fl
     """
     lo, hi = 1e-3, 500.0
     if locked_ratio != 0.0:
-        import numpy as np
+        import numpy as np  # on first use: a plant process needs none of it (0.14 s)
 
         scan = _png_scan()
         opts = [optimal_slip(mu0, p, speed, locked_ratio) for p in scan]

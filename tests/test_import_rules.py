@@ -176,3 +176,64 @@ def test_a_node_process_loads_no_analysis_study_or_cli(driver):
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
                          cwd=ROOT).stdout.split()
     assert out == []
+
+
+#: The imports left inside a function, by (module, imported name), with why; every other import
+#: is at the top of its module, so a module's imports are its dependencies. Each has a one-line
+#: comment at the import too.
+_PYPLOT = "matplotlib.pyplot on first use: 0.35 s of every abs-sim start otherwise"
+_CLUSTER = "an optional extra (pip install '.[cluster]'), not a base dependency"
+LOCAL_IMPORTS = {
+    ("tools.entry", "tools.cli.main"): "the entry point catches a Ctrl-C while the CLI loads",
+    ("tools.cli.sweep", "distributed"): _CLUSTER,
+    ("tools.studies.sweep", "distributed.LocalCluster"): _CLUSTER,
+    ("tools.studies.sweep", "distributed.Client"): _CLUSTER,
+    ("tools.studies.sweep", "distributed.as_completed"): _CLUSTER,
+    ("tools.studies.sweep", "matplotlib"): _PYPLOT,
+    ("tools.studies.sweep", "matplotlib.pyplot"): _PYPLOT,
+    ("tools.cli.common", "tools.analysis.plots"): _PYPLOT,
+    ("tools.analysis.inspection.report", "tools.analysis.plots"): _PYPLOT,
+    ("plant.tyre", "numpy"): "a plant process on the built-in surfaces loads no numpy (0.14 s)",
+}
+
+
+def local_imports(source: str) -> list[tuple[int, str]]:
+    """(line, imported name) of every import inside a function or class body: the module of an
+    `import`, module.name of a `from module import name`."""
+    found = {}
+    for scope in ast.walk(ast.parse(source)):
+        if not isinstance(scope, (ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef)):
+            continue
+        for node in ast.walk(scope):
+            if isinstance(node, ast.Import):
+                for alias in node.names:
+                    found[(node.lineno, alias.name)] = None
+            elif isinstance(node, ast.ImportFrom):
+                module = "." * node.level + (node.module or "")
+                for alias in node.names:
+                    found[(node.lineno, module + ("" if module.endswith(".") else ".") + alias.name)] = None
+    return sorted(found)
+
+
+def test_the_local_import_check_catches_a_planted_one():
+    planted = ("import os\nfrom typing import TYPE_CHECKING\nif TYPE_CHECKING:\n    import json\n"
+               "try:\n    import fcntl\nexcept ImportError:\n    fcntl = None\n\n\n"
+               "def f():\n    import numpy as np\n    return np\n\n\n"
+               "class C:\n    from dbc import codec\n\n    def g(self):\n"
+               "        def h():\n            from . import x\n")
+    assert local_imports(planted) == [(12, "numpy"), (17, "dbc.codec"), (21, ".x")]
+
+
+@pytest.mark.parametrize("path", project_modules(), ids=lambda p: str(p.relative_to(ROOT)))
+def test_imports_are_at_module_level(path):
+    """Imports inside functions hide a module's dependencies: only the listed ones stay."""
+    name = module_name(path)
+    bad = [f"line {line}: {imp}" for line, imp in local_imports(path.read_text())
+           if (name, imp) not in LOCAL_IMPORTS]
+    assert bad == []
+
+
+def test_every_listed_local_import_is_still_there():
+    """A listed exception that has gone is struck from the list, so the list stays the truth."""
+    found = {(module_name(p), imp) for p in project_modules() for _, imp in local_imports(p.read_text())}
+    assert set(LOCAL_IMPORTS) <= found, set(LOCAL_IMPORTS) - found

@@ -41,7 +41,7 @@ def main() -> int:
     if signal.getsignal(signal.SIGINT) is signal.default_int_handler:
         signal.signal(signal.SIGINT, _on_sigint)
     try:
-        from tools.cli import main as cli_main
+        from tools.cli import main as cli_main  # here: a Ctrl-C while the CLI loads lands in the try
 
         return cli_main()
     except KeyboardInterrupt:

@@ -8,6 +8,7 @@ from plant.params import BAR, DEFAULT_PARAMS, VehicleParams
 from plant.road_observer import TRANSITION_DELAY, TRANSITION_RATE, Transition
 from plant.scenario import load_scenario
 from plant.surfaces import CALIBRATION, SURFACES
+from tools.analysis.tables import render, table
 
 SPEEDS = (33.33, 25.0, 15.0, 10.0, 5.0, 3.0)
 
@@ -127,8 +128,6 @@ def markdown() -> str:
 
 def text() -> str:
     """The report as aligned text tables (rich; plain when not on a terminal)."""
-    from tools.analysis.tables import render, table
-
     lines, tables = _tables(report())
     (s_head, s_rows), (t_head, t_rows), (e_head, e_rows) = tables
     return render("\n".join(lines), "", table(s_head, s_rows), "", table(t_head, t_rows), "",

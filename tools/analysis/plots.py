@@ -35,6 +35,7 @@ import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
+from matplotlib.colors import TwoSlopeNorm  # noqa: E402
 import numpy as np  # noqa: E402
 
 from dbc.wheels import HALF  # noqa: E402
@@ -589,8 +590,6 @@ def plot_rule_surface(trace, path) -> Path:
     theta(0) and theta_final per wheel on one colour scale, and the change
     theta_final - theta(0) with the nominal table of (21). Needs trace.meta["theta_final"]
     (an ODAFNC run of simulate or run); ValueError otherwise."""
-    from matplotlib.colors import TwoSlopeNorm
-
     m = trace.meta
     if m.get("theta_final") is None or m.get("rule_centres_e1") is None:
         raise ValueError("the trace has no theta_final (not an ODAFNC run of simulate/run)")

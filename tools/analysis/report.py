@@ -4,7 +4,10 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
+
 from dbc.rx import secoc_attacks, wrong_key
+from tools.analysis.kpi import trace_kpis
 from tools.analysis.tables import render, table
 
 
@@ -81,8 +84,6 @@ def fault_summary(k: dict) -> str:
 def failsafe_in_stop(trace) -> int:
     """Entries into FAILSAFE during the stop, as the plant saw the ECU's mode (ECU_DIAG)
     each period: an ECU that times out its inputs after the plant has ended is not one."""
-    import numpy as np
-
     fs = np.asarray(trace.mode) == 2
     return int(fs[0]) + int(np.count_nonzero(fs[1:] & ~fs[:-1])) if fs.size else 0
 
@@ -124,8 +125,6 @@ def health(k: dict, has_ecu: bool, failsafe: int, secoc_nodes: dict | None = Non
 def run_kpis(trace, cfg, has_ecu: bool) -> dict:
     """The KPI dictionary of one run (the JSON of simulate and run): tools.analysis.kpi's KPIs, the
     ECU's FAILSAFE entries, the plant's fallback periods, missed cycles and what faults did."""
-    from tools.analysis.kpi import trace_kpis
-
     k = trace_kpis(trace, cfg.calibration.cutoff_speed)
     k["failsafe_entries"] = trace.meta.get("failsafe_entries") if has_ecu else 0  # the ECU's count
     k["plant_fallback_periods"] = trace.meta.get("fallback_periods", 0)
@@ -157,8 +156,6 @@ def onboard_error(trace) -> dict:
     """--reference onboard: RMS of (s_hat - optimum) / optimum per wheel over the ACTIVE
     samples, s_hat the ECU's estimated optimal slip, optimum the plant's true one (the
     trace's reference column in an onboard run); None without an ACTIVE sample."""
-    import numpy as np
-
     active = trace.mode == 1
     out = {}
     for k, name in enumerate(trace.wheels):

@@ -8,6 +8,7 @@ import sys
 
 from rich import box
 from rich.console import Console
+from rich.measure import Measurement
 from rich.table import Table
 
 #: Width of a plain (not a terminal) rendering: wide enough that no table wraps.
@@ -55,8 +56,6 @@ def render(*items, stream=None) -> str:
     """The text of rich renderables (or strings) as they print on `stream` (stdout by
     default): plain, without trailing spaces, unless the stream is a terminal. A table wider
     than the terminal is not squeezed (no cell is cut short): the terminal wraps its lines."""
-    from rich.measure import Measurement
-
     c = console(stream)
     if c.is_terminal:
         wide = c.options.update(max_width=PLAIN_WIDTH)

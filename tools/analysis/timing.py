@@ -68,6 +68,8 @@ from fractions import Fraction
 from numbers import Real
 from pathlib import Path
 
+import cantools
+
 from dbc.frames import FD_NOMINAL_BITS, fd_frame_bits, frame_bits
 
 MAX_ITERATIONS = 100_000
@@ -75,8 +77,6 @@ MAX_ITERATIONS = 100_000
 
 def load_database(path):
     """The cantools database at path; ValueError with a one-line reason if it cannot be read."""
-    import cantools
-
     p = Path(path)
     if not p.exists():
         raise ValueError(f"DBC file not found: {p}")

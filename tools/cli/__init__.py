@@ -7,12 +7,13 @@ One module per subcommand, as cantools lays out its subparsers: each has
 from __future__ import annotations
 
 import sys
+from importlib import metadata
 
 from ecu.registry import RegistryError
-from tools.harness.proc import OneLineParser
-from tools.cli import (bench, bench_bus, campaign, controllers, docs, faults, inspect, params, r13h,
-                       reproduce, run, simulate, sweep, timing)
+from tools.cli import (bench, bench_bus, campaign, controllers, docs, faults, inspect, params,
+                       r13h, reproduce, run, simulate, sweep, timing)
 from tools.cli.common import UsageError, report_run
+from tools.harness.proc import OneLineParser
 
 #: The subcommands, in the order of `abs-sim --help`.
 SUBCOMMANDS = (simulate, run, reproduce, r13h, sweep, bench, bench_bus, campaign, faults, params, timing,
@@ -25,8 +26,6 @@ __all__ = ["main", "build_parser", "UsageError", "SUBCOMMANDS"]
 
 def _version() -> str:
     """The installed distribution's version (the checkout's pyproject.toml if not installed)."""
-    from importlib import metadata
-
     try:
         return metadata.version("virtual-abs-ecu")
     except metadata.PackageNotFoundError:

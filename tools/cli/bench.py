@@ -4,11 +4,10 @@ from __future__ import annotations
 import json
 
 from tools.cli.common import UsageError, add_json
+from tools.studies import bench
 
 
 def _do_bench(args) -> int:
-    from tools.studies import bench
-
     if args.steps < 100:
         raise UsageError("--steps must be at least 100")
     r = bench.run_bench(steps=args.steps, scaling_steps=max(100, args.steps // 2))

@@ -5,11 +5,10 @@ from __future__ import annotations
 import json
 
 from tools.cli.common import UsageError, add_json, scenario
+from tools.studies import bench_bus
 
 
 def _do_bench_bus(args) -> int:
-    from tools.studies import bench_bus
-
     scenario(args.scenario)  # a bad scenario is one line here, not a failed plant process
     if args.frames < 100:
         raise UsageError("--frames must be at least 100")

@@ -5,18 +5,17 @@ from __future__ import annotations
 import json
 import sys
 
+from rich.console import Console
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
 from tools.cli.common import add_json
 from tools.harness.closedloop import ECUS, ecu_controllers
+from tools.studies import campaign
 
 
 def _do_campaign(args) -> int:
-    from tools.studies import campaign
-
     faults = campaign.QUICK if args.quick else campaign.ATTACK if args.attacks else campaign.FULL
     if sys.stderr.isatty():
-        from rich.console import Console
-        from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
-
         with Progress(TextColumn("{task.description:<24}"), BarColumn(), MofNCompleteColumn(),
                       TimeElapsedColumn(), console=Console(stderr=True), transient=True) as bar:
             task = bar.add_task("nominal", total=len(faults) + 1)

@@ -6,10 +6,14 @@ import argparse
 import json
 import os
 import sys
+from dataclasses import replace
 from pathlib import Path
 
+from ecu.calibration import DEFAULT_CALIBRATION
+from ecu.settings import apply_settings
 from plant.road_observer import parse_source
 from plant.scenario import ScenarioError, load_scenario
+from tools.analysis.report import failsafe_in_stop, fault_summary, health, kpi_table, run_kpis
 from tools.harness.closedloop import BOUNDS, ECUS, controller_names, declares, run
 from tools.harness.faults import FaultError, parse_fault
 
@@ -106,9 +110,6 @@ def add_ecu_set(p: argparse.ArgumentParser) -> None:
 
 def calibration(specs):
     """The ECU calibration with the --ecu-set overrides applied."""
-    from ecu.calibration import DEFAULT_CALIBRATION
-    from ecu.settings import apply_settings
-
     try:
         return apply_settings(DEFAULT_CALIBRATION, specs)
     except ValueError as exc:
@@ -145,16 +146,12 @@ def report_run(trace, cfg, args, intended: bool = False) -> int:
     The exit status: 1 if the run went wrong in a way the KPIs do not show (the
     ECU never answered, FAILSAFE latched, lockstep replies missed) and no fault
     was asked for (`intended`); the problems are printed as warnings either way."""
-    from tools.analysis.report import failsafe_in_stop, fault_summary, health, kpi_table, run_kpis
-
     has_ecu = cfg.controller not in BOUNDS
     k = run_kpis(trace, cfg, has_ecu)
     problems = health(k, has_ecu, failsafe_in_stop(trace) if has_ecu else 0,
                       trace.meta.get("secoc_nodes"))
     if args.plot:
-        from dataclasses import replace
-
-        from tools.analysis import plots
+        from tools.analysis import plots  # matplotlib.pyplot on first use: 0.35 s of every start
 
         runs = {
             "ODAFNC, table reference": replace(cfg, controller="odafnc", reference="table"),

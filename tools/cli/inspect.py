@@ -4,17 +4,15 @@ from __future__ import annotations
 
 import json
 
+from dbc.secoc import KeyFileError, read_key_file
+from tools.analysis import inspection
+from tools.analysis.report import finite
 from tools.cli.common import UsageError, add_json
 
 
 def _do_inspect(args) -> int:
-    from tools.analysis import inspection
-    from tools.analysis.report import finite
-
     key = None
     if args.key_file:
-        from dbc.secoc import KeyFileError, read_key_file
-
         try:
             key = read_key_file(args.key_file)
         except KeyFileError as exc:

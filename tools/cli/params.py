@@ -4,10 +4,11 @@ from __future__ import annotations
 
 import json
 
+from tools.analysis import params_report
+from tools.cli.common import add_json
+
 
 def _do_params(args) -> int:
-    from tools.analysis import params_report
-
     if args.calibration:
         print(params_report.calibration_markdown())
     elif args.json:
@@ -21,8 +22,6 @@ def _do_params(args) -> int:
 
 def add_subparser(subparsers) -> None:
     """The `params` subcommand and its options."""
-    from tools.cli.common import add_json
-
     p = subparsers.add_parser("params", help="derived figures of the plant parameters and surfaces")
     add_json(p)
     p.add_argument("--markdown", action="store_true",

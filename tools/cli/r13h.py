@@ -4,11 +4,13 @@ from __future__ import annotations
 
 import sys
 
+from tools.cli.common import (UsageError, add_ecu_set, add_json, calibration, check_onboard,
+                              reference)
+from tools.harness.closedloop import ECUS, ecu_controllers
+from tools.studies.r13h import TESTS, r13h_report, render
+
 
 def _do_r13h(args) -> int:
-    from tools.cli.common import UsageError, calibration, check_onboard
-    from tools.studies.r13h import r13h_report, render
-
     check_onboard(args.controller, args.reference)
     try:
         report = r13h_report(args.controller, args.reference, args.ecu,
@@ -24,10 +26,6 @@ def _do_r13h(args) -> int:
 
 def add_subparser(subparsers) -> None:
     """The `r13h` subcommand and its options."""
-    from tools.cli.common import add_ecu_set, add_json, reference
-    from tools.harness.closedloop import ECUS, ecu_controllers
-    from tools.studies.r13h import TESTS
-
     p = subparsers.add_parser("r13h", help="UN R13-H Annex 6 anti-lock tests in simulation")
     p.add_argument("--controller", default="odafnc",
                    choices=ecu_controllers(),

@@ -4,16 +4,15 @@ from __future__ import annotations
 
 import json
 
+from plant.scenario import BUILTIN_NAMES
 from tools.cli.common import add_ecu_set, add_json, calibration, scenario
 from tools.harness.closedloop import RunConfig, ecu_controllers
+from tools.studies import reproduction
 
 
 def _do_reproduce(args) -> int:
-    from tools.studies import reproduction
-
     cal = calibration(args.ecu_set)
     if args.onboard:  # issue 12 item 4: the onboard estimator against the oracles
-        from plant.scenario import BUILTIN_NAMES
 
         scs = [scenario(spec) for spec in args.scenario or BUILTIN_NAMES]
         rows = reproduction.onboard_rows(scs, cal=cal)

@@ -7,12 +7,15 @@ import os
 import stat
 import sys
 
-from tools.harness.proc import bitrate, positive_number
-from tools.cli.common import (UsageError, add_json, add_plot, add_run_options, calibration,
-                              faults, run_reference, plot_dir, report_run, scenario,
+from tools.analysis.report import failsafe_in_stop
+from tools.cli.common import (UsageError, add_json, add_plot, add_run_options, calibration, faults,
+                              plot_dir, report_run, run_reference, scenario,
                               warn_grade_without_drive)
-from tools.harness.closedloop import BOUNDS, RunConfig
+from tools.harness.closedloop import BOUNDS, RunConfig, attach_onboard, theta_meta, trace_from_rows
 from tools.harness.faults import LAUNCHER, Kill, kills, usages
+from tools.harness.launcher import (LaunchError, ReplyTimeout, RunFailed, SystemConfig, fault_meta,
+                                    run_system)
+from tools.harness.proc import bitrate, positive_number
 
 #: Timestamps of the run's log: the simulated time of each frame, or the wall clock.
 LOG_TIMES = ("sim", "wall")
@@ -46,8 +49,6 @@ def _check(args, bus) -> None:
 
 def system_config(args, parsed, bus):
     """The launcher's SystemConfig of the arguments; `log_time` only where the launcher has it."""
-    from tools.harness.launcher import SystemConfig
-
     extra = {}
     if "log_time" in {f.name for f in dataclasses.fields(SystemConfig)}:
         extra["log_time"] = args.log_time
@@ -81,9 +82,6 @@ def log_file(path: str) -> None:
 
 
 def _do_run(args) -> int:
-    from tools.harness.closedloop import attach_onboard, theta_meta, trace_from_rows
-    from tools.harness.launcher import LaunchError, ReplyTimeout, RunFailed, fault_meta, run_system
-
     sc = scenario(args.scenario)
     warn_grade_without_drive(sc, args.controller)
     cal = calibration(args.ecu_set)
@@ -127,7 +125,6 @@ def _do_run(args) -> int:
         # the ECU's clock runs on after the plant's last period, and its inputs then time out:
         # a FAILSAFE after the stop. The JSON counts the stop's entries (as the warning and the
         # exit status do) and gives the later ones apart
-        from tools.analysis.report import failsafe_in_stop
 
         during = failsafe_in_stop(trace)
         if trace.meta["failsafe_entries"] > during:

@@ -2,11 +2,24 @@
 (tools/studies/sweep.py) on a local process pool or a Dask cluster."""
 from __future__ import annotations
 
+import argparse
 import json
 import os
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
+
+from rich.console import Console
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+
+from ecu.numbers import whole
+from tools.analysis.report import finite, fmt
+from tools.analysis.tables import render, table
+from tools.cli import common
+from tools.cli.common import UsageError, add_json, reference
+from tools.harness.closedloop import ecu_controllers
+from tools.studies import sweep
 
 
 def _progress(enabled: bool):
@@ -15,9 +28,6 @@ def _progress(enabled: bool):
     if not enabled:
         return (lambda done, total: None), (lambda: None)
     if sys.stderr.isatty():
-        from rich.console import Console
-        from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
-
         bar = Progress(TextColumn("sweep"), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn(),
                        console=Console(stderr=True), transient=True)
         task = bar.add_task("sweep", total=None)
@@ -39,21 +49,16 @@ def _progress(enabled: bool):
 
 
 def _do_sweep(args) -> int:
-    from tools.cli import common
-    from tools.cli.common import UsageError
-    from tools.studies import sweep
-
     merged = _merge(args) if args.merge else None
     try:
         spec = sweep.load_config(args.config)
     except sweep.SweepConfigError as exc:
         raise UsageError(f"bad sweep config: {exc}") from None
-    from dataclasses import replace
 
     spec = replace(spec, controller=args.controller, reference=args.reference)
     if args.engine == "dask":
         try:
-            import distributed  # noqa: F401
+            import distributed  # noqa: F401 - an optional extra, looked for only with --engine dask
         except ImportError:
             raise UsageError("--engine dask needs dask.distributed, which is not installed: "
                              "pip install '.[cluster]'") from None
@@ -109,7 +114,6 @@ def _do_sweep(args) -> int:
                  "cpu_s_total": sum(cpu), "cpu_s_per_sample": sum(cpu) / len(cpu),
                  # dask: the wall time to start the LocalCluster (or connect), within wall_s
                  "startup_s": timings.get("startup_s")})
-    from tools.analysis.report import finite
 
     result = finite({"samples": len(rows), "rows": rows, "summary": summ})
     if args.out is not None:
@@ -128,9 +132,6 @@ def _merge(args) -> tuple[list[dict], float]:
     """--merge: the rows of the sweep.json files of one sweep split with --first (the same
     seed, distributions, controller and reference), in index order, and their CPU seconds;
     args take the sweep's seed, config, controller and reference."""
-    from tools.studies import sweep
-    from tools.cli.common import UsageError
-
     rows, cpu, first = {}, 0.0, None
     for name in args.merge:
         try:
@@ -159,8 +160,6 @@ def _worst(spec, args, index: int) -> dict:
     """A worst sample's entry: the command that reruns it alone and, with --out, its
     scenario file in DIR/worst/ and the `abs-sim simulate` command of its ECU run (5 ms
     period and the odafnc/table default only: simulate has no other period)."""
-    from tools.studies import sweep
-
     entry = {"sample": index, "command": sweep.rerun_command(args.seed, index, args.config,
                                                              args.controller, args.reference)}
     if args.out is not None:
@@ -176,9 +175,6 @@ def _worst(spec, args, index: int) -> dict:
 
 def _text(result: dict) -> str:
     """The summary as a table, then the worst samples with their rerun commands."""
-    from tools.analysis.report import fmt
-    from tools.analysis.tables import render, table
-
     s = result["summary"]
 
     def stat(name: str, unit: str = "") -> str:
@@ -207,10 +203,6 @@ def _text(result: dict) -> str:
 
 def _count(text: str) -> int:
     """argparse type of --samples and --workers: a whole number >= 1."""
-    import argparse
-
-    from ecu.numbers import whole
-
     n = whole(text, 7)
     if n is None or n < 1:
         raise argparse.ArgumentTypeError(f"must be a whole number >= 1, got {text[:20]!r}")
@@ -219,10 +211,6 @@ def _count(text: str) -> int:
 
 def _index(text: str) -> int:
     """argparse type of --seed, --first and --only: a whole number >= 0."""
-    import argparse
-
-    from ecu.numbers import whole
-
     n = whole(text, 9)
     if n is None:
         raise argparse.ArgumentTypeError(f"must be a whole number >= 0, got {text[:20]!r}")
@@ -231,9 +219,6 @@ def _index(text: str) -> int:
 
 def add_subparser(subparsers) -> None:
     """The `sweep` subcommand and its options."""
-    from tools.cli.common import add_json, reference
-    from tools.harness.closedloop import ecu_controllers
-
     p = subparsers.add_parser("sweep", help="Monte-Carlo robustness: sampled cars, roads, ECU "
                                             "periods and faults on a process pool or Dask")
     p.add_argument("--samples", type=_count, default=100, help="number of samples (default: 100)")

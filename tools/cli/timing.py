@@ -4,18 +4,16 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from tools.harness.proc import bitrate
+import dbc
+from tools.analysis import timing
 from tools.cli.common import UsageError, add_json
+from tools.harness.proc import bitrate
 
 
 def _do_timing(args) -> int:
-    from tools.analysis import timing
-
     if args.bitrate <= 0:
         raise UsageError(f"--bitrate must be a positive number of bit/s, got {args.bitrate}")
     if args.dbc is None:
-        import dbc
-
         args.dbc = str(Path(dbc.__file__).parent / "abs.dbc")
     try:
         r = timing.analyse(timing.load_database(args.dbc), bitrate=args.bitrate,

@@ -11,7 +11,7 @@ between sampling and actuation).
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -21,6 +21,7 @@ from dbc.rx import secoc_report
 from dbc.wheels import HALF, column_names
 from ecu import registry
 from ecu.calibration import DEFAULT_CALIBRATION, OdafncCalibration
+from ecu.floatref.fuzzy_basis import FuzzyBasis
 from ecu.node import EcuNode
 from plant.bounds import BOUNDS as BOUND_SPECS, NAMES as BOUND_NAMES, TrackOnReach, make_bound
 from plant.node import PlantNode, row_fields
@@ -265,9 +266,6 @@ def theta_meta(cal: OdafncCalibration, initial, final) -> dict:
     table of (21) (OdafncCalibration.initial_theta at theta0_scale 1), Pa/s."""
     if initial is None:
         return {"theta_initial": None, "theta_final": None}
-    from dataclasses import replace
-
-    from ecu.floatref.fuzzy_basis import FuzzyBasis
 
     if hasattr(cal, "theta0_scale"):  # the nominal table, whatever the start
         cal = replace(cal, theta0_scale=1.0)

@@ -32,6 +32,7 @@ every other path.
 from __future__ import annotations
 
 import collections
+import json
 import logging
 import mimetypes
 import os
@@ -45,8 +46,13 @@ import threading
 import time
 from urllib.parse import unquote, urlsplit
 
+import can
+
 from dbc.bus import binary_message_problem
 from dbc.frames import EFF_MASK, FD_LENGTHS, MAX_DLC, SFF_MASK
+from dbc.remote import (BINARY_MSG_STRUCT, IS_BRS, IS_ERROR_FRAME, IS_ESI, IS_EXTENDED_ID, IS_FD,
+                        IS_REMOTE_FRAME, WEB_DIR, RemoteServer, RemoteServerProtocol,
+                        get_accept_key, websocket as ws)
 from tools.harness.proc import OneLineParser, exit_now
 
 DEFAULT_HOST = "127.0.0.1"
@@ -61,14 +67,6 @@ SEND_STALL = 2.0
 #: python-can-remote's binary frame: type byte 1, then timestamp (>d), id (>I), DLC, flags, data
 BINARY_MESSAGE_TYPE = 1
 _TIMESTAMP = struct.Struct(">d")
-
-
-def import_can_remote() -> None:
-    """python-can-remote, imported without its CA store (dbc/bus.py import_can_remote); here
-    on first use, so the hub listens and says its port before python-can is loaded."""
-    from dbc.bus import import_can_remote as lighter
-
-    lighter()
 
 
 def listen(host: str, port: int) -> socket.socket:
@@ -108,10 +106,6 @@ def page_files(web_dir: str) -> dict[str, tuple[str, str | None]]:
 
 def relay_protocol():
     """The RemoteServerProtocol subclass whose binary frames are relayed as bytes (above)."""
-    import_can_remote()
-    from can_remote import websocket as ws
-    from can_remote.server import RemoteServerProtocol
-
     class RelayWebSocket(ws.WebSocket):
         """Upstream's server side, with the client's masking undone on whole integers
         instead of byte by byte in Python, and reads buffered: one recv takes whatever
@@ -399,10 +393,6 @@ def relay_protocol():
 
         def _parse(self, data: bytearray):
             """The can.Message of a binary frame (upstream's decoding)."""
-            import can
-            from can_remote.protocol import (BINARY_MSG_STRUCT, IS_BRS, IS_ERROR_FRAME, IS_ESI,
-                                             IS_EXTENDED_ID, IS_FD, IS_REMOTE_FRAME)
-
             timestamp, arb_id, dlc, flags = BINARY_MSG_STRUCT.unpack_from(data, 1)
             return can.Message(timestamp=timestamp, arbitration_id=arb_id, dlc=dlc,
                                is_extended_id=bool(flags & IS_EXTENDED_ID),
@@ -420,10 +410,6 @@ def relay_protocol():
                 return f"{type(exc).__name__}: {exc}"[:120]
 
         def _dispatch_event(self, data) -> str | None:
-            import json
-
-            import can
-
             if isinstance(data, bytearray):
                 if data and data[0] == BINARY_MESSAGE_TYPE:  # binary, but the JSON protocol
                     problem = binary_message_problem(data)
@@ -478,10 +464,7 @@ def message_problem(msg) -> str | None:
 
 def safe_handler(base):
     """A subclass of python-can-remote's request handler that serves only the page's own files."""
-    import_can_remote()
-    import can_remote
-
-    files = page_files(os.path.join(os.path.dirname(can_remote.__file__), "web"))
+    files = page_files(WEB_DIR)
 
     relay_ws, relay = relay_protocol()
 
@@ -490,8 +473,6 @@ def safe_handler(base):
         trace page's files, else 404."""
 
         def start_websocket(self) -> None:
-            from can_remote.websocket import get_accept_key
-
             self.send_response(101)
             self.send_header("Upgrade", "WebSocket")
             self.send_header("Connection", "Upgrade")
@@ -539,9 +520,6 @@ def make_server(host: str = DEFAULT_HOST, port: int = 0, channel: str = "abs",
     `listening` (from listen()), on that socket instead of a new one.
 
     Its request handler is replaced by one that serves no file outside the trace page."""
-    import_can_remote()
-    from can_remote import RemoteServer
-
     class Server(RemoteServer):
         def server_bind(self) -> None:
             """HTTPServer.server_bind, on the socket already listening if there is one."""

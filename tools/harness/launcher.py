@@ -39,8 +39,16 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from dbc.rx import wrong_key
+from dbc.secoc import new_key, send_key
 from ecu import registry
 from plant.bounds import NAMES as BOUND_NAMES
+from plant.scenario import load_scenario
+
+try:
+    import fcntl
+except ImportError:  # not POSIX: runs take no lock on their log (lock_log)
+    fcntl = None
 
 GRACE = 5.0  # s between SIGTERM and SIGKILL
 START_TIMEOUT = 20.0  # s for a child to open its bus
@@ -153,8 +161,6 @@ class Children:
             # death signal after the launcher's last line, writing to a closed pipe
             self.procs.append((name, proc))
             if w is not None:
-                from dbc.secoc import send_key
-
                 send_key(w, key)  # 16 bytes: fits the pipe's buffer, never blocks
         finally:
             signal.pthread_sigmask(signal.SIG_SETMASK, held)
@@ -277,9 +283,7 @@ def lock_log(path: str):
 
     A second run given the same --log is refused instead of truncating the first
     run's file under it; the returned file object holds the lock until closed."""
-    try:
-        import fcntl
-    except ImportError:  # not POSIX: no lock
+    if fcntl is None:  # not POSIX: no lock
         return None
     try:
         f = open(path, "ab")  # noqa: SIM115 - held for the whole run
@@ -394,8 +398,6 @@ def _run_in(work: Path, cfg: SystemConfig, children: Children | None) -> dict:
                         if v is not None for a in (k, v)]
         if cfg.bitrate is not None:
             bus_args += ["--bitrate", str(cfg.bitrate)]
-        from dbc.secoc import new_key
-
         key = new_key() if cfg.secoc else None  # one per run, in memory; the children get it by pipe
         keys = {name: cfg.node_keys.get(name, key) for name in ("ecu", "plant")}
         secoc_args = [] if cfg.secoc else ["--no-secoc"]
@@ -404,8 +406,6 @@ def _run_in(work: Path, cfg: SystemConfig, children: Children | None) -> dict:
             fault_args += ["--seed", str(cfg.seed)]
         ecu_fault_args = list(fault_args)
         if cfg.faults:  # the drive before the stop: fault times count from the brake
-            from plant.scenario import load_scenario
-
             cruise = load_scenario(cfg.scenario).cruise
             if cruise:
                 ecu_fault_args += ["--fault-origin", repr(cruise)]
@@ -489,8 +489,6 @@ def _run_in(work: Path, cfg: SystemConfig, children: Children | None) -> dict:
         if path.exists():
             result[name] = json.loads(path.read_text())
     if timed_out:  # after the reports: an ECU that accepted nothing (wrong key) says why
-        from dbc.rx import wrong_key
-
         why = wrong_key(result.get("ecu", {}).get("secoc"))
         raise ReplyTimeout(f"no reply to a lockstep period within --reply-timeout "
                            f"{cfg.reply_timeout:g} s" + (f": ecu: {why}" if why else

@@ -22,7 +22,7 @@ from dataclasses import replace
 from typing import TYPE_CHECKING
 
 from dbc.codec import Codec
-from dbc.rx import count_accepted
+from dbc.rx import TRIGGER, count_accepted
 from tools.harness.faults import DEFAULT_BITRATE, THIRD_NODE, FaultInjector, ThirdNode, bus_faults
 
 if TYPE_CHECKING:  # names only: the plant process does not load the ECU's code, nor the ECU's the plant's
@@ -126,8 +126,6 @@ class EcuPort:
     the seed), so a frame the injector later drops never stalls the handshake."""
 
     def __init__(self, node: EcuNode, link: BusLink) -> None:
-        from ecu.node import TRIGGER  # the ECU process's own module
-
         self.node = node
         self.link = link
         self.trigger = node.codec.by_name[TRIGGER].frame_id

@@ -30,6 +30,7 @@ from dbc import e2e
 from dbc.bus import BusError, can_id, close_bus, open_bus
 from dbc.codec import data_id, load
 from dbc.frames import MAX_DLC, wire_bits
+from dbc.remote import WebsocketClosed
 from tools.harness.faults import DEFAULT_BITRATE
 from tools.harness.proc import (OneLineParser, add_bus_arguments, exit_now, positive_number, stop_flag,
                         write_report)
@@ -120,8 +121,6 @@ frame's data phase at 4 times the rate):
 
 def _clean_close(exc: BaseException) -> int | None:
     """The websocket status code if `exc` is python-can-remote's report of a clean close."""
-    from can_remote.websocket import WebsocketClosed  # here: open_bus imports it lighter
-
     return exc.code if isinstance(exc, WebsocketClosed) and exc.code in CLEAN_CLOSE else None
 
 

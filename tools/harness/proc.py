@@ -9,6 +9,7 @@ import os
 import signal
 import sys
 
+from dbc import secoc
 from ecu.numbers import decimal, whole
 
 
@@ -71,8 +72,6 @@ def add_key_arguments(parser) -> None:
 def node_key(args, prog: str) -> bytes | None:
     """The node's SecOC key from its options (None with --no-secoc); secoc.KeyFileError (one
     line) if it cannot be had or none was given."""
-    from dbc import secoc
-
     if args.no_secoc:
         print(f"{prog}: SecOC off (--no-secoc): control frames are not authenticated; a node on "
               "the bus can forge them", file=sys.stderr)

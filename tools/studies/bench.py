@@ -14,8 +14,13 @@ imports excluded, each run in its own child process so no cache of an earlier ru
 """
 from __future__ import annotations
 
+import argparse
+import cProfile
+import importlib
+import io
 import json
 import math
+import pstats
 import statistics
 import subprocess
 import sys
@@ -29,6 +34,8 @@ from ecu.firmware.calibration_q import derive
 from ecu.firmware.controller import FixedOdafnc
 from ecu.firmware.mode import VALID_ALL
 from ecu.floatref.controller import EcuInputs, FloatOdafnc
+from plant.scenario import load_scenario
+from tools.harness.closedloop import RunConfig, run
 
 RULES = (9, 25, 49, 81)
 BLOCK = 100  # steps of one controller before the other's (time_both)
@@ -131,12 +138,6 @@ def realtime_once(scenario_name: str = "paper") -> dict:
     """One `simulate` run in this process (modules imported first, not timed): simulated s,
     wall s of tools.harness.closedloop.run and their ratio; `imported_in_run`: the modules still
     imported inside the timed run (none expected)."""
-    import importlib
-
-    from ecu.calibration import DEFAULT_CALIBRATION
-    from plant.scenario import load_scenario
-    from tools.harness.closedloop import RunConfig, run
-
     for name in RUN_IMPORTS:
         importlib.import_module(name)
     cfg = RunConfig(load_scenario(scenario_name), "odafnc", "table", "fixed",
@@ -213,10 +214,6 @@ def text(r: dict) -> str:
 def profile(what: str, top: int = 20) -> str:
     """cProfile's top entries (own time) of the firmware step (3000 steps after 500 warm-up
     on input_sequence) or of one `simulate` run on paper (docs/BENCHMARKS.md)."""
-    import cProfile
-    import io
-    import pstats
-
     pr = cProfile.Profile()
     if what == "step":
         seq = input_sequence(3500, DEFAULT_CALIBRATION.channels)
@@ -228,10 +225,6 @@ def profile(what: str, top: int = 20) -> str:
             fw.step(k, w, v, r, d, ok)
         pr.disable()
     else:
-        from ecu.calibration import DEFAULT_CALIBRATION
-        from plant.scenario import load_scenario
-        from tools.harness.closedloop import RunConfig, run
-
         cfg = RunConfig(load_scenario("paper"), "odafnc", "table", "fixed",
                         calibration=DEFAULT_CALIBRATION)
         pr.enable()
@@ -245,8 +238,6 @@ def profile(what: str, top: int = 20) -> str:
 def main(argv=None) -> int:
     """python -m tools.studies.bench --realtime SCENARIO (one in-process run, one JSON line) or
     --profile step|simulate (cProfile's top entries)."""
-    import argparse
-
     p = argparse.ArgumentParser(prog="python -m tools.studies.bench")
     g = p.add_mutually_exclusive_group(required=True)
     g.add_argument("--realtime", metavar="SCENARIO",

@@ -13,11 +13,14 @@ import argparse
 import statistics
 import subprocess
 import sys
+import tempfile
 import time
+from pathlib import Path
 
 import can
 
 from dbc.bus import open_bus
+from tools.harness.launcher import Children, SystemConfig, _hub_port, run_system
 
 #: The ping and its echo: identifiers of no frame of the DBC and outside the diagnostic range
 #: 0x700-0x7FF (OBD-II's 0x7DF / 0x7E0-0x7EF and the UDS addresses vehicles put there), so a
@@ -42,8 +45,6 @@ def echo(channel: str) -> int:
 
 def round_trip(frames: int = 2000) -> dict:
     """Median and p99 round trip (us) of one frame through the hub to the echo node and back."""
-    from tools.harness.launcher import Children, _hub_port
-
     children = Children()
     try:
         hub = children.start("hub", ["tools.harness.hub", "--host", "127.0.0.1", "--port", "0"],
@@ -78,11 +79,6 @@ def round_trip(frames: int = 2000) -> dict:
 
 def lockstep_speed(scenario: str = "paper") -> dict:
     """Wall time of a lockstep `abs-sim run` (launcher start to end) against simulated time."""
-    import tempfile
-    from pathlib import Path
-
-    from tools.harness.launcher import SystemConfig, run_system
-
     log = str(Path(tempfile.mkdtemp(prefix="abs-bench-")) / "bench.log")
     t0 = time.perf_counter()
     result = run_system(SystemConfig(scenario=scenario, log=log))

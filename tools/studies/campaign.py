@@ -11,14 +11,18 @@ kill:PROC@T rows run the real processes (`abs-sim run --fault ...`).
 from __future__ import annotations
 
 import shutil
+import tempfile
+from pathlib import Path
 
 import numpy as np
 
 from ecu.calibration import DEFAULT_CALIBRATION
 from plant.scenario import load_scenario
-from tools.harness.closedloop import RunConfig, run
-from tools.harness.faults import LAUNCHER, REGISTRY, kills, kinds, parse_fault
 from tools.analysis.kpi import trace_kpis
+from tools.analysis.tables import render, table
+from tools.harness.closedloop import RunConfig, run, trace_from_rows
+from tools.harness.faults import LAUNCHER, REGISTRY, kills, kinds, parse_fault
+from tools.harness.launcher import LaunchError, SystemConfig, fault_meta, run_system
 
 #: ECU_DIAG.SensorFault by code (dbc/abs.dbc's value table)
 SENSOR_FAULT_NAMES = {0: "-", 1: "WHEEL_SENSOR_FRONT", 2: "WHEEL_SENSOR_REAR", 3: "WHEEL_SENSORS_BOTH",
@@ -86,12 +90,6 @@ def _result_row(label: str, trace) -> dict:
 def process_row(fault: str, scenario: str = "paper", seed: int = 1, label: str | None = None,
                 secoc: bool = True, controller: str = "odafnc", ecu: str = ECU) -> dict:
     """One `abs-sim run` with a bus fault (lockstep) or a process killed at a simulated time."""
-    import tempfile
-    from pathlib import Path
-
-    from tools.harness.closedloop import trace_from_rows
-    from tools.harness.launcher import LaunchError, SystemConfig, fault_meta, run_system
-
     f = parse_fault(fault)
     label = label or fault
     work = Path(tempfile.mkdtemp(prefix="abs-campaign-"))
@@ -184,6 +182,4 @@ def markdown(result: dict) -> str:
 
 def text(result: dict) -> str:
     """The campaign as an aligned text table (rich; plain when not on a terminal)."""
-    from tools.analysis.tables import render, table
-
     return render(table(COLUMNS, [_cells(r) for r in result["rows"]], right=(1, 2, 3, 4, 5)))

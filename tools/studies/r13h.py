@@ -39,8 +39,9 @@ import numpy as np
 from plant.model import Plant, PlantInputs
 from plant.params import GRAVITY, VehicleParams
 from plant.scenario import Scenario, parse_scenario
-from tools.harness.closedloop import RunConfig, Trace, declares, ecu_controllers, ecu_variants, run
+from plant.surfaces import SURFACES
 from tools.analysis.kpi import LOCK_SLIP, pressure_cycle_rate
+from tools.harness.closedloop import RunConfig, Trace, declares, ecu_controllers, ecu_variants, run
 
 KMH = 1.0 / 3.6  # m/s per km/h
 #: How far each number was checked against a text (read / not re-read): docs/REGULATION.md.
@@ -281,8 +282,6 @@ def k_step(surface: str, axle: int, demand: float, period: float = 0.005,
 def _lock_demand_guess(surface: str, axle: int, prm: VehicleParams) -> float:
     """The line pressure (fraction of the supply) where the brake torque equals mu0 N R on the
     static load: the test engineer's first step, bracketed by bisection afterwards."""
-    from plant.surfaces import SURFACES
-
     ax = Axles.of(prm)
     load = ax.f_front if axle == 0 else ax.f_rear
     p = SURFACES[surface].mu0 * load * prm.wheel_radius / prm.brake_gain + prm.release_pressure

@@ -26,10 +26,15 @@ from __future__ import annotations
 
 from dataclasses import replace
 
+import numpy as np
+from rich.padding import Padding
+
 from dbc.wheels import HALF
-from plant.scenario import Scenario
-from tools.harness.closedloop import RunConfig, Trace, run
+from plant.scenario import Scenario, load_scenario
 from tools.analysis.kpi import trace_kpis
+from tools.analysis.report import onboard_error
+from tools.analysis.tables import render, table
+from tools.harness.closedloop import RunConfig, Trace, controller_names, run
 
 #: The parts of the gap, in the order they telescope from ideal(optimizer) to ODAFNC(table).
 PARTS = ("actuator_m", "reference_table_vs_optimizer_m", "cutoff_m", "initial_application_m",
@@ -171,10 +176,6 @@ def markdown(reports: list[dict]) -> str:
 def text(reports: list[dict]) -> str:
     """Per scenario: the bounds and ratios, the runs as an aligned table (rich; plain when not
     on a terminal) and the gap to the limit (`abs-sim reproduce`)."""
-    from rich.padding import Padding
-
-    from tools.analysis.tables import render, table
-
     items = []
     wheels = _wheels(reports)
     for r in reports:
@@ -236,14 +237,9 @@ def ablation_rows(scenario: Scenario | None = None, ecu: str = "fixed",
     the nominal rule table (None when the trace has no theta_norm).
     Rerun: `python -c "from tools.studies.reproduction import ablation_rows, ablation_markdown;
     print(ablation_markdown(ablation_rows()))"`."""
-    import numpy as np  # local, like the imports below: this block stays apart from the rest
-
-    from plant.scenario import load_scenario
-    from tools.harness.closedloop import controller_names
-
     scenario = scenario or load_scenario("paper")
     base = RunConfig(scenario).calibration
-    table = float(np.linalg.norm(base.nominal_table()))
+    table_norm = float(np.linalg.norm(base.nominal_table()))
     bound_kind = "ideal-actuator" if "ideal-actuator" in controller_names() else "ideal"
     rows = []
     for car, brake, inertia in cars:
@@ -256,7 +252,7 @@ def ablation_rows(scenario: Scenario | None = None, ecu: str = "fixed",
             norms = getattr(tr, "theta_norm", None)
             th = None
             if norms is not None and np.isfinite(norms).any():
-                th = float(np.nanmax(norms)) / table
+                th = float(np.nanmax(norms)) / table_norm
             d = k["stopping_distance_m"]
             rows.append({"car": car, "ecu": name, "stopping_distance_m": d,
                          "bound": bound_kind, "bound_m": bound,
@@ -297,8 +293,6 @@ def onboard_rows(scenarios, ecu: str = "fixed", cal=None) -> list[dict]:
     each one's ratio to the bound, wheel lock above the cut-off, and the estimator's
     relative RMS error against the true optimum (tools/analysis/report.py onboard_error).
     `abs-sim reproduce --onboard --markdown` prints them (docs/REPRODUCTION.md)."""
-    from tools.analysis.report import onboard_error
-
     rows = []
     for sc in scenarios:
         row = {"scenario": sc.name}

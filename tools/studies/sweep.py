@@ -12,6 +12,7 @@ from __future__ import annotations
 import csv
 import json
 import math
+import signal
 import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, replace
@@ -21,9 +22,12 @@ from typing import Any, Callable
 
 import numpy as np
 
+from ecu.calibration import DEFAULT_CALIBRATION
 from plant.scenario import (CRUISE_RANGE, VEHICLE_KEYS, Scenario, parse_scenario, parse_toml,
                             read_toml_file)
 from plant.surfaces import SURFACES
+from tools.analysis.report import run_kpis
+from tools.harness.closedloop import BOUNDS, RunConfig, run
 from tools.harness.faults import LAUNCHER, FaultError, parse_fault
 
 #: The built-in distributions (package data of `tools`).
@@ -304,9 +308,6 @@ def draw_sample(spec: SweepSpec, seed: int, index: int) -> Sample:
 
 def run_configs(spec: SweepSpec, seed: int, sample: Sample):
     """The two runs of a sample: (the ECU's, the bound's) closedloop.RunConfig."""
-    from ecu.calibration import DEFAULT_CALIBRATION
-    from tools.harness.closedloop import RunConfig
-
     cal = replace(DEFAULT_CALIBRATION, period=sample.period_ms * 1.0e-3)
     scenario = sample.scenario(seed)
     faults = () if sample.fault == "none" else (parse_fault(sample.fault),)
@@ -318,9 +319,6 @@ def run_configs(spec: SweepSpec, seed: int, sample: Sample):
 
 def run_sample(spec: SweepSpec, seed: int, index: int) -> dict:
     """One sample's row (COLUMNS): the ECU's stop and its bound on the same car and road."""
-    from tools.harness.closedloop import BOUNDS, run
-    from tools.analysis.report import run_kpis
-
     sample = draw_sample(spec, seed, index)
     ecu_cfg, bound_cfg = run_configs(spec, seed, sample)
     trace = run(ecu_cfg)
@@ -376,8 +374,6 @@ def run_pool(spec: SweepSpec, seed: int, indices, workers: int, each: Each = _no
 def _ignore_interrupt() -> None:
     """Pool workers leave a Ctrl-C to the parent (which cancels the sweep): no traceback
     from each worker."""
-    import signal
-
     signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
@@ -385,7 +381,7 @@ def local_cluster(workers: int):
     """A Dask LocalCluster on loopback only: `workers` processes of one thread, no dashboard
     (the scheduler's own HTTP routes, health and metrics, on a free port of 127.0.0.1); a
     worker that cannot reach its scheduler for 60 s ends itself (no orphans)."""
-    from distributed import LocalCluster
+    from distributed import LocalCluster  # an optional extra: pip install '.[cluster]'
 
     return LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1",
                         dashboard_address=None, worker_dashboard_address=None, death_timeout=60,
@@ -400,7 +396,7 @@ def run_dask(spec: SweepSpec, seed: int, indices, workers: int, scheduler: str |
     the connection and the whole sweep (TimeoutError). `timings`, if given, gets
     "startup_s": the wall time until the client was connected (the LocalCluster started).
     The cluster and the client this opens are closed in every case."""
-    from distributed import Client, as_completed as dask_completed
+    from distributed import Client, as_completed as dask_completed  # optional extra ([cluster])
 
     indices = list(indices)
     cluster = client = None
@@ -502,7 +498,7 @@ def plot(rows: list[dict], path: Path) -> Path:
     """The distributions: stopping distance against the actuator bound, distance over the
     bound, wheel lock time, and the samples with FAILSAFE and wheel lock by fault (one
     figure of four panels)."""
-    import matplotlib
+    import matplotlib  # here, not at the top: pyplot costs 0.35 s of every abs-sim start
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt

@@ -15,9 +15,11 @@ times, on the log timestamps and on the simulated time axis.
 """
 from __future__ import annotations
 
+from dbc.codec import load
 from tools.analysis.inspection.analysis import Inspection, analyse
 from tools.analysis.inspection.reading import SUFFIXES, Frame, LogData, LogError, read_log
 from tools.analysis.inspection.report import text, trace, write_csv, write_plots
+from tools.analysis.timing import load_database
 
 __all__ = ["Inspection", "LogError", "LogData", "Frame", "SUFFIXES", "analyse", "inspect_log",
            "read_log", "text", "trace", "write_csv", "write_plots"]
@@ -26,12 +28,8 @@ __all__ = ["Inspection", "LogError", "LogData", "Frame", "SUFFIXES", "analyse", 
 def inspect_log(path, dbc_path=None, key: bytes | None = None) -> Inspection:
     """Read and analyse a log (LogError if it is unreadable, ValueError for a bad DBC); with
     the run's SecOC key the control frames are verified as well."""
-    from dbc.codec import load
-
     if dbc_path is None:
         db = load()
     else:
-        from tools.analysis.timing import load_database
-
         db = load_database(dbc_path)
     return analyse(read_log(path), db, key)

@@ -13,11 +13,16 @@ import math
 import numpy as np
 
 from dbc import scaling
+from ecu.calibration import DEFAULT_CALIBRATION
 from ecu.firmware.mode import ACTIVE, STANDBY
 from plant.model import SLIP_SPEED_FLOOR, STOP_SPEED
-from plant.params import BAR
+from plant.params import BAR, DEFAULT_PARAMS
+from plant.road_observer import ReferenceSlip
+from plant.scenario import BUILTIN_NAMES, load_scenario
+from plant.surfaces import SURFACES
 from tools.analysis.inspection.columns import WHEELS, wheel_columns
 from tools.analysis.inspection.periods import ffill, with_stop
+from tools.analysis.kpi import kpis, speed_error_rms
 
 #: Reference sources tried when the scenario is known (a fixed reference is recognised directly).
 REFERENCE_SOURCES = ("table", "optimizer")
@@ -29,10 +34,6 @@ REFERENCE_MIN_SPEED = 1.0
 
 def kpis_of(p: dict, axis: dict, meta: dict, warnings: list, has_ecu: bool):
     """The KPI dictionary (tools.analysis.kpi keys) and the distance cross-check."""
-    from ecu.calibration import DEFAULT_CALIBRATION
-    from plant.params import DEFAULT_PARAMS
-    from tools.analysis.kpi import kpis
-
     none = {"stopping_distance_m": None, "stopping_time_s": None,
             "slip_rms_error": dict.fromkeys(WHEELS), "wheel_lock_s": None,
             "slip_overshoot_at_jumps": None}
@@ -75,7 +76,6 @@ def kpis_of(p: dict, axis: dict, meta: dict, warnings: list, has_ecu: bool):
                         "no slip RMS error or overshoot")
     v_est = q.get("v_est")
     if v_est is not None and np.isfinite(v_est).any():  # issue 12: the ECU's ECU_REFSPEED
-        from tools.analysis.kpi import speed_error_rms
 
         k["vehicle_speed_error_rms"] = speed_error_rms(v, v_est, active)
     if k["stopping_distance_m"] is None:
@@ -148,8 +148,6 @@ def _changes(q, axis) -> list[tuple[float, float]]:
 
 def _infer(q, meta, has_ecu, axis) -> None:
     """Scenario (a built-in one matching v0 and the surface changes), controller, reference."""
-    from plant.scenario import BUILTIN_NAMES, load_scenario
-
     period = axis["period_s"]
     v = q["v"]
     t_end = float(q["t"][-1])
@@ -193,7 +191,6 @@ def _infer(q, meta, has_ecu, axis) -> None:
 
     # the reference: recomputed for a recognised scenario; a constant one is fixed:X unless it
     # is a surface's table slip (a one-surface road under `table` looks the same)
-    from plant.surfaces import SURFACES
 
     first = q[wheel_columns("ref")[0]]  # the road observer gives every wheel the same y_m
     ref = first[~np.isnan(first)]
@@ -220,8 +217,6 @@ def _short_decimal(x: float) -> str:
 
 
 def _match_reference(q, scenario, axis) -> str:
-    from plant.road_observer import ReferenceSlip
-
     n = axis["periods"]
     t, v, ref = q["t"][:n], q["v"][:n], q[wheel_columns("ref")[0]][:n]
     # the optimizer's optimum moves fast with the speed near standstill, where the logged

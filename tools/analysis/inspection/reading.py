@@ -16,6 +16,9 @@ import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import can
+from can.io.blf import FILE_HEADER_SIZE
+
 SUFFIXES = (".log", ".asc", ".blf")
 
 
@@ -100,8 +103,6 @@ class LogData:
 
 def read_log(path) -> LogData:
     """All frames of a log, in file order; LogError on anything unreadable."""
-    import can
-
     p = Path(path)
     name = str(path)
     if not p.exists():
@@ -229,8 +230,6 @@ def _check_complete(p: Path, fmt: str, counter, frames, reader, warnings: list) 
                             f"(can-utils' log2asc writes none; else the log is truncated): "
                             f"{len(frames)} frames read")
     elif fmt == ".blf":
-        from can.io.blf import FILE_HEADER_SIZE
-
         expected = getattr(reader, "file_size", None)
         if expected and size < expected:
             raise LogError(f"{name}: truncated: the BLF header gives {expected} bytes, the file "

@@ -9,6 +9,9 @@ from pathlib import Path
 from dbc.rx import TIMEOUT_PERIODS
 from tools.analysis.inspection.analysis import Inspection
 from tools.analysis.inspection.columns import CSV_COLUMNS, WHEELS, wheel_columns
+from tools.analysis.report import kpi_rows
+from tools.analysis.tables import render, table
+from tools.harness.closedloop import Trace
 
 
 def trace(ins: Inspection):
@@ -17,8 +20,6 @@ def trace(ins: Inspection):
     From the log frames: duty_build / duty_dump from VALVE_CMD (held; build open, dump closed
     before the first), theta_norm and observer_error from ECU_CTRL_* (held; NaN before the
     first and in a log without them, e.g. `ideal`); theta_initial / theta_final are None."""
-    from tools.harness.closedloop import Trace
-
     a = ins.meta.get("arrays")
     if a is None:
         return None
@@ -39,7 +40,7 @@ def write_plots(ins: Inspection, out_dir) -> list[Path]:
     """Fig. 6 (reference), Fig. 7 (a)-(d) and the figures beside it that the log has data
     for (pressure and valves, the start zoom, ||theta|| and the observer error when the log
     has ECU_CTRL_*; no rule table: theta is not on the bus) into out_dir."""
-    from tools.analysis import plots
+    from tools.analysis import plots  # matplotlib.pyplot on first use: 0.35 s of every abs-sim start
 
     tr = trace(ins)
     if tr is None:
@@ -114,9 +115,6 @@ def _message_rows(r: dict) -> list[tuple]:
 
 def text(ins: Inspection) -> str:
     """The per-message table, the KPI table and the ECU's diagnostics (aligned by rich)."""
-    from tools.analysis.report import kpi_rows
-    from tools.analysis.tables import render, table
-
     r = ins.report
     lg = r["log"]
     items = [f"log: {lg['path']} ({lg['format']}, {lg['frames']} frames"

@@ -2,7 +2,7 @@
 the calibration tables of ecu/calibration/ as Markdown (`calibration_markdown`)."""
 from __future__ import annotations
 
-from ecu.calibration import DEFAULT_CALIBRATION, TABLES, table
+from ecu.calibration import DEFAULT_CALIBRATION, TABLES, table as calibration_rows
 from ecu.settings import describe
 from plant.params import BAR, DEFAULT_PARAMS, VehicleParams
 from plant.road_observer import TRANSITION_DELAY, TRANSITION_RATE, Transition
@@ -107,7 +107,7 @@ def calibration_markdown(tables: dict | None = None) -> str:
     for key, (cal, what) in (TABLES if tables is None else tables).items():
         out += ["" if out else None, f"### {key}: {what}", "",
                 "| name | unit | default | range | source |", "|---|---|---|---|---|"]
-        for p in table(cal):
+        for p in calibration_rows(cal):
             name = f"{p.name} (fixed)" if p.fixed else p.name
             out.append("| " + " | ".join(_cell(c) for c in (
                 name, p.unit, _default(p.default), _range(p.low, p.high, p.low_open), p.source))

@@ -3,10 +3,11 @@
 `load()` reads dbc/abs.dbc with cantools (the single source of truth).
 `Codec` encodes physical values into protected frames (E2E Profile 1 where the
 message has an E2EDataID) and decodes them, for the plant and the tools.
-With a key the control-path frames (E2EDataID > 0, CAN FD, 20 bytes) are also
-secured (dbc/secoc.py): E2E over the authentic PDU (bytes 0..7), then the
-truncated freshness value and MAC in bytes 8..19; without one (--no-secoc, or
-a third node that has no key) bytes 8..19 are zero.
+With a key the secured frames (E2EDataID > 0, CAN FD, 20 bytes or more) are
+also authenticated (dbc/secoc.py): E2E over the authentic PDU (the frame less
+the last 12 bytes: bytes 0..7 of a 20-byte frame), then the truncated
+freshness value (4 bytes) and MAC (8 bytes); without one (--no-secoc, or a
+third node that has no key) those 12 bytes are zero.
 `FastLayout` is the ECU's receive path: the bit layout of each message
 precomputed once into (start, mask, signed) triples, decoding raw integers
 without cantools; tests/test_codec.py proves it equal to cantools' decode.
@@ -21,7 +22,8 @@ import cantools
 from dbc import e2e, secoc
 
 DBC_PATH = Path(__file__).resolve().parent / "abs.dbc"
-#: Bytes of the authentic PDU of a secured frame (E2E CRC and counter, signals); SecOC follows.
+#: Bytes of the authentic PDU of a 20-byte secured frame (E2E CRC and counter, signals);
+#: SecOC follows. A longer frame has a longer one (authentic_length).
 AUTHENTIC_BYTES = 8
 #: Signals written and read by dbc/secoc.py, not by the codec's signal layout.
 SECOC_PREFIX = "SecOC"
@@ -44,6 +46,12 @@ def secured(message) -> bool:
     return any(s.name.startswith(SECOC_PREFIX) for s in message.signals)
 
 
+def authentic_length(message) -> int:
+    """Bytes of the message's authentic PDU: what E2E protects and SecOC authenticates (the
+    frame less secoc.FD_PROFILE's 12 bytes if secured, the whole frame if not)."""
+    return message.length - secoc.FD_PROFILE.overhead if secured(message) else message.length
+
+
 class Codec:
     """Encode and decode frames by message name, with E2E protection on the control path and,
     given a key (16 bytes), SecOC authentication of the secured messages (dbc/secoc.py)."""
@@ -57,24 +65,26 @@ class Codec:
         self._secured = {m.frame_id for m in self.db.messages if secured(m)}
         self._packers = packers(self.db)
         self._data_ids = {m.name: data_id(m) for m in self.db.messages}
-        # name -> (message, data ID, secured, raw packer or None): one look-up per frame
+        # name -> (message, data ID, secured, raw packer or None, authentic PDU bytes): one
+        # look-up per frame
         self._plan = {m.name: (m, self._data_ids[m.name], m.frame_id in self._secured,
-                               self._packers.get(m.frame_id)) for m in self.db.messages}
+                               self._packers.get(m.frame_id), authentic_length(m))
+                      for m in self.db.messages}
 
     def encode(self, name: str, signals: dict, scaling: bool = True) -> tuple[int, bytes]:
         """(frame id, payload) with CRC and counter filled in for protected messages."""
-        m, did, is_secured, packer = self._plan[name]
+        m, did, is_secured, packer, n = self._plan[name]
         packed = packer.pack(signals) if packer is not None and not scaling else None
         if packed is None:  # cantools, with CRC, counter and SecOC fields 0 unless given
             packed = self._encode_cantools(m, signals, did, is_secured, scaling)
         payload = bytearray(packed)
         if is_secured:
-            pdu = self.sender.protect(m.frame_id, did, payload[:AUTHENTIC_BYTES])
+            pdu = self.sender.protect(m.frame_id, did, payload[:n], n)
             if self.protector is None:  # --no-secoc, or a node without the key: zeros
-                return m.frame_id, bytes(pdu) + bytes(len(payload) - AUTHENTIC_BYTES)
+                return m.frame_id, bytes(pdu) + bytes(len(payload) - n)
             return m.frame_id, self.protector.protect(did, bytes(pdu))
         if did:
-            self.sender.protect(m.frame_id, did, payload)
+            self.sender.protect(m.frame_id, did, payload, n)
         return m.frame_id, bytes(payload)
 
     @staticmethod
@@ -226,6 +236,7 @@ class FastLayout:
         self.length = message.length
         self.data_id = data_id(message)
         self.secured = secured(message)
+        self.authentic = authentic_length(message)
         signals = [s for s in message.signals if not s.name.startswith(SECOC_PREFIX)]
         self.names = tuple(s.name for s in signals)
         self.fields = tuple((s.start, (1 << s.length) - 1, s.is_signed, 1 << (s.length - 1))

@@ -5,9 +5,12 @@ Layout (dbc/abs.dbc): CRC in byte 0, counter 0..14 in the low nibble of byte 1.
 CRC-8 with polynomial 0x1D, start value 0x00, no final XOR, over the Data ID
 (low byte, then high byte: DataIDMode BOTH) and then bytes 1..DLC-1.
 
-The protected PDU is at most the first PDU_BYTES = 8 bytes: in a secured CAN FD
-frame (20 bytes) that is the authentic PDU, and the SecOC freshness value and
-MAC that follow are dbc/secoc.py's (the CRC covers bytes 1..7 only).
+The protected PDU is the first `length` bytes (PDU_BYTES = 8 unless a message
+says otherwise): in a secured CAN FD frame that is the authentic PDU (the
+frame less the 12 SecOC bytes: 8 of a 20-byte frame, 12 of a 24-byte one,
+dbc/codec.py `authentic_length`), and the SecOC freshness value and MAC that
+follow are dbc/secoc.py's (the CRC covers bytes 1..length-1 only). Profile 1
+protects up to 30 bytes.
 
 Receiver statuses as in AUTOSAR: OK, REPEATED (same counter), OKSOMELOST
 (a gap of up to MAX_DELTA_COUNTER), WRONGSEQUENCE (a larger gap), WRONGCRC.
@@ -22,8 +25,11 @@ MAX_DELTA_COUNTER = 6  # up to five lost frames in a row are still OKSOMELOST (s
 OK, REPEATED, OKSOMELOST, WRONGSEQUENCE, WRONGCRC = "OK", "REPEATED", "OKSOMELOST", \
     "WRONGSEQUENCE", "WRONGCRC"
 
-#: Bytes of the E2E-protected PDU (CRC in byte 0): the authentic PDU of a secured frame.
+#: Bytes of the E2E-protected PDU (CRC in byte 0) by default: the authentic PDU of a
+#: 20-byte secured frame.
 PDU_BYTES = 8
+#: The longest PDU Profile 1 protects (240 data bits).
+MAX_PDU_BYTES = 30
 
 _CRC8_J1850_ZERO = Crc(8, 0x1D, initvalue=0x00, xor_output=0x00)
 
@@ -50,10 +56,11 @@ def crc8(data_id: int, body: bytes) -> int:
     return crc
 
 
-def protect(data_id: int, frame: bytearray, counter: int) -> bytearray:
-    """Write the counter into byte 1's low nibble and the CRC (of bytes 1..7) into byte 0, in place."""
+def protect(data_id: int, frame: bytearray, counter: int, length: int = PDU_BYTES) -> bytearray:
+    """Write the counter into byte 1's low nibble and the CRC (of bytes 1..length-1) into
+    byte 0, in place."""
     frame[1] = (frame[1] & 0xF0) | (counter % COUNTER_MODULO)
-    frame[0] = crc8(data_id, frame[1:PDU_BYTES])
+    frame[0] = crc8(data_id, frame[1:length])
     return frame
 
 
@@ -62,9 +69,9 @@ def counter_of(frame: bytes) -> int:
     return frame[1] & 0x0F
 
 
-def crc_ok(data_id: int, frame: bytes) -> bool:
-    """True if byte 0 holds the Profile 1 CRC of bytes 1..7 (of the rest, if shorter)."""
-    return len(frame) >= 2 and frame[0] == crc8(data_id, frame[1:PDU_BYTES])
+def crc_ok(data_id: int, frame: bytes, length: int = PDU_BYTES) -> bool:
+    """True if byte 0 holds the Profile 1 CRC of bytes 1..length-1 (of the rest, if shorter)."""
+    return len(frame) >= 2 and frame[0] == crc8(data_id, frame[1:length])
 
 
 def counter_status(last: int | None, counter: int) -> str:
@@ -89,7 +96,9 @@ class E2ESender:
     def __init__(self) -> None:
         self.counters: dict[int, int] = {}
 
-    def protect(self, frame_id: int, data_id: int, frame: bytearray) -> bytearray:
+    def protect(self, frame_id: int, data_id: int, frame: bytearray,
+                length: int = PDU_BYTES) -> bytearray:
+        """Protect the next frame of frame_id in place: its counter, then the CRC."""
         c = self.counters.get(frame_id, -1) + 1
         self.counters[frame_id] = c % COUNTER_MODULO
-        return protect(data_id, frame, self.counters[frame_id])
+        return protect(data_id, frame, self.counters[frame_id], length)

@@ -25,14 +25,14 @@ dropped and counted as AUTH (wrong MAC) or FRESHNESS (replayed, reordered or
 stale freshness value) without touching the E2E state. That order is what
 beats a counter-following injector: a forged counter + 1 frame never takes
 the E2E counter, so the genuine frame after it is not REPEATED. E2E then runs
-on the authentic PDU (bytes 0..7) of the frames that passed, and every rule
+on the authentic PDU (bytes 0..7 of a 20-byte frame) of the frames that passed, and every rule
 above (CRC, counter window, timeout, fail-safe) applies to that authentic
 stream. Without a Verifier (--no-secoc) the SecOC bytes are not checked.
 """
 from __future__ import annotations
 
 from dbc import e2e, secoc
-from dbc.codec import AUTHENTIC_BYTES, FastLayout
+from dbc.codec import FastLayout
 
 #: A message is invalid when its last good frame is older than this many periods.
 TIMEOUT_PERIODS = 6
@@ -118,9 +118,9 @@ class RxValidator:
                     self.counts[verdict] += 1
                     slot.secoc_failures[verdict] += 1
                     return verdict
-            data = data[:AUTHENTIC_BYTES]
+            data = data[:slot.layout.authentic]
         if slot.layout.data_id:
-            if not e2e.crc_ok(slot.layout.data_id, data):
+            if not e2e.crc_ok(slot.layout.data_id, data, slot.layout.authentic):
                 self.counts[CRC] += 1
                 return CRC
             status = e2e.counter_status(slot.last_counter, e2e.counter_of(data))
@@ -144,6 +144,25 @@ class RxValidator:
         slot.timed_out = False
         slot.accepted += 1
         return status
+
+    def peek(self, frame_id: int, data: bytes) -> list | None:
+        """The raw signal values (slot order) of a frame this node would accept on its
+        authenticity (DLC, SecOC freshness and MAC, E2E CRC), or None; nothing is counted and
+        no state changes. For a frame a node acts on before its turn to be received: the
+        frame that closes a lockstep period. The alive counter is left to `feed`."""
+        slot = self.slots.get(frame_id)
+        if slot is None or len(data) != slot.layout.length:
+            return None
+        if slot.layout.secured:
+            if self.verifier is not None and (
+                    self.verifier.check(slot.layout.data_id, data) != secoc.OK):
+                return None
+            data = data[:slot.layout.authentic]
+        if slot.layout.data_id and not e2e.crc_ok(slot.layout.data_id, data, slot.layout.authentic):
+            return None
+        raw = [0] * len(slot.layout.names)
+        slot.layout.decode_into(data, raw)
+        return raw
 
     def valid(self, name: str, now: float) -> bool:
         """The one verdict per input: a good frame within TIMEOUT_PERIODS periods, and no

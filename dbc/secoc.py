@@ -218,23 +218,33 @@ class Verifier:
 
     def verify(self, data_id: int, secured: bytes) -> str:
         """OK (and the FV advances), or FRESHNESS / AUTH (counted, state unchanged)."""
+        verdict, fv = self._check(data_id, secured)
+        if verdict != OK:
+            self.counts[verdict] += 1
+            return verdict
+        self.freshness.accept(data_id, fv)
+        self.accepted += 1
+        return OK
+
+    def check(self, data_id: int, secured: bytes) -> str:
+        """What verify would answer now, with nothing counted and the FV not advanced (a node
+        asks this of a frame it acts on before its turn to be received: the lockstep's end)."""
+        return self._check(data_id, secured)[0]
+
+    def _check(self, data_id: int, secured: bytes) -> tuple[str, int]:
+        """(verdict, rebuilt FV): freshness first (no CMAC for a stale frame), then the MAC."""
         p = self.profile
         n = len(secured) - p.overhead
         truncated = int.from_bytes(secured[n:n + p.fv_bytes], "big") if n >= 0 else -1
         if n < 0 or truncated > self.freshness.mask:  # no valid sender makes these
-            self.counts[AUTH] += 1
-            return AUTH
+            return AUTH, -1
         fv = self.freshness.rebuild(data_id, truncated)
         if not self.freshness.fresh(data_id, fv):
-            self.counts[FRESHNESS] += 1
-            return FRESHNESS
+            return FRESHNESS, fv
         mac = self.key.mac(data_id, secured[:n], fv)
         if not hmac.compare_digest(mac[:p.mac_bytes], secured[n + p.fv_bytes:]):
-            self.counts[AUTH] += 1
-            return AUTH
-        self.freshness.accept(data_id, fv)
-        self.accepted += 1
-        return OK
+            return AUTH, fv
+        return OK, fv
 
 
 def payload_of(secured: bytes, profile: Profile = FD_PROFILE) -> bytes:

@@ -24,7 +24,7 @@ import time
 from dataclasses import replace
 
 from dbc.bus import BusError, close_bus, frame_receiver, open_bus, send_frames
-from dbc.rx import secoc_report, wrong_key
+from dbc.rx import ACCEPTED, secoc_report, wrong_key
 from dbc.secoc import KeyFileError
 from ecu.calibration import DEFAULT_CALIBRATION
 from ecu import registry
@@ -115,8 +115,8 @@ def run(args, bus, node: EcuNode, stop, sent: dict) -> dict:
         while start is None and not stop["now"]:
             frame = recv(0.05)
             if frame is not None:
-                node.receive(*frame, now=0.0, lockstep=False)
-                if frame[0] == trigger_id:
+                status = node.feed(*frame, now=0.0)
+                if frame[0] == trigger_id and status in ACCEPTED:  # the plant's, authentic
                     start = time.monotonic()
         k = 0
         while not stop["now"]:

@@ -96,6 +96,7 @@ class RefSpeedEstimator(Protocol):
     accel_raw: int  # raw 0.001 m/s^2, < 0 braking
     fault: int  # ECU_DIAG.SensorFault
     probe_channel: int  # the wheel released for the probe window, -1: none
+    valid: bool  # ECU_REFSPEED.VehicleSpeedValid: the estimate is supported (refspeed.py)
 
     def step(self, wheel_raw, accel_raw: int, wheel_valid: bool, accel_valid: bool,
              regulating: bool = True, released: bool = False) -> int:
@@ -242,6 +243,7 @@ class FloatRefSpeedRaw:
         self._speed = message_signals("ECU_REFSPEED")["VehicleSpeedEstimate"]
         self._accel_est = message_signals("ECU_REFSPEED")["AccelEstimate"]
         self.v_ref_raw = self.accel_raw = self.decel_raw = self.fault = 0
+        self.valid = False
 
     @property
     def probe_channel(self) -> int:
@@ -259,6 +261,7 @@ class FloatRefSpeedRaw:
         self.accel_raw = self._accel_est.to_raw(e.accel_hat)
         self.decel_raw = -self.accel_raw
         self.fault = e.fault
+        self.valid = e.valid
         return self.v_ref_raw
 
     def wheels_failed(self) -> bool:

@@ -22,7 +22,10 @@ wheel speeds and LONG_ACCEL, and its v_ref_raw is the controller's speed. A
 wheel-speed sensor it finds implausible clears the wheel-speed valid bit:
 FAILSAFE (plain braking, the documented fallback), ECU_DIAG.SensorFault
 names it; a stuck accelerometer only degrades the estimate (SensorFault 4).
-ECU_REFSPEED carries the estimate every cycle, before ECU_DIAG.
+ECU_REFSPEED carries the estimate every cycle, before ECU_DIAG, with its
+validity qualifier. Every frame the ECU sends is E2E-protected and, with a
+key, SecOC-authenticated; ECU_DIAG carries the plant period it answers
+(AnswersPeriod, as VALVE_CMD), which is what closes the lockstep period.
 
 Every controller returns the firmware's raw record (EcuOutput, Q formats);
 the float ones are quantised into it once (ecu/contract.py). The record goes into
@@ -121,6 +124,12 @@ class EcuNode:
             cal.min_brake_demand)
         self.kind = kind
         self.theta_initial = self.theta_si()
+        # ECU_DIAG.AnswersPeriod: the plant period of this cycle, from the BRAKE_DEMAND of the
+        # cycle, or one on from the last if none came (the ECU still answers that period)
+        self.plant_period = -1
+        self._demand_slot = self.rx.by_name["BRAKE_DEMAND"]
+        self._demand_accepted = 0
+        self.period_modulo = message_signals("BRAKE_DEMAND", self.codec.db)["PlantPeriod"].raw_max + 1
 
     def theta_si(self) -> list | None:
         """The rule weights theta per channel now (Pa/s), None for a controller without them."""
@@ -169,6 +178,17 @@ class EcuNode:
         """(y_m, s_hat) per channel of the onboard estimator after the last cycle, or None."""
         return self.ctrl.onboard_reference() if self.onboard else None
 
+    def _track_plant_period(self) -> None:
+        """The plant period this cycle answers: the PlantPeriod of a BRAKE_DEMAND accepted since
+        the last cycle, else the last one plus one (a lost BRAKE_DEMAND does not make the
+        ECU_DIAG answer an old period; the VALVE_CMD still carries its inputs' period)."""
+        slot = self._demand_slot
+        if slot.accepted != self._demand_accepted:
+            self._demand_accepted = slot.accepted
+            self.plant_period = self.rx.raw("BRAKE_DEMAND", "PlantPeriod")
+        else:
+            self.plant_period = (self.plant_period + 1) % self.period_modulo
+
     def cycle(self, now: float) -> list:
         """One ECU cycle on the latest valid inputs; returns [(frame id, payload), ...].
 
@@ -177,6 +197,7 @@ class EcuNode:
         rx = self.rx
         enc = self.codec.encode
         to = self.encoders
+        self._track_plant_period()
         if not self.ready():
             missing = 0
             for name, bits in self.inputs:
@@ -184,7 +205,8 @@ class EcuNode:
                     missing |= bits
             return [enc("ECU_DIAG", {"Mode": fw_modes.STANDBY, "FaultReason": missing,
                                      "DeadlineMisses": to.deadline(self.deadline_misses),
-                                     "Cycle": 0, **dict.fromkeys(DIAG_SLIPS, 0), "SensorFault": 0},
+                                     "Cycle": 0, "AnswersPeriod": self.plant_period,
+                                     **dict.fromkeys(DIAG_SLIPS, 0), "SensorFault": 0},
                         scaling=False)]
         valid = fw_modes.VALID_REFERENCE if self.onboard else 0  # onboard: y_m is the ECU's own
         for name, bits in self.inputs:
@@ -218,7 +240,7 @@ class EcuNode:
             enc("VALVE_CMD", {**{name: duty for ch in range(len(WHEELS))
                                  for name, duty in ((DUTY_BUILDS[ch], o.duty_build[ch]),
                                                     (DUTY_DUMPS[ch], o.duty_dump[ch]))},
-                              # the plant period these inputs came from: the plant applies it then only
+                              # the plant period these inputs came from: applied then only
                               "AnswersPeriod": rx.raw("BRAKE_DEMAND", "PlantPeriod")},
                 scaling=False),
         ]
@@ -235,12 +257,14 @@ class EcuNode:
             frames.append(enc("ECU_RX_STATS", {name: sat(c[reason]) for name, sat, reason in to.stats},
                               scaling=False))
         frames.append(enc("ECU_REFSPEED", {"VehicleSpeedEstimate": to.v_ref(o.v_ref_raw),
-                                           "AccelEstimate": to.accel_ref(o.accel_ref_raw)},
+                                           "AccelEstimate": to.accel_ref(o.accel_ref_raw),
+                                           "VehicleSpeedValid": int(est.valid)},
                           scaling=False))
         # ECU_DIAG last: it closes the cycle (the plant waits for it in lockstep)
         frames.append(enc("ECU_DIAG", {
             "Mode": o.mode, "FaultReason": o.fault_reason,
             "DeadlineMisses": to.deadline(self.deadline_misses), "Cycle": to.cycle(self.tick),
+            "AnswersPeriod": self.plant_period,  # what closes the plant's lockstep period
             **{name: q15(o.slip_q15[ch]) for ch, (name, q15) in enumerate(zip(DIAG_SLIPS, to.slip))},
             "SensorFault": to.sensor_fault(o.sensor_fault)},
             scaling=False))

@@ -1,7 +1,8 @@
 """`python -m plant`: the plant node on a python-can bus (one OS process).
 
-Lockstep: send the period's frames, collect the ECU's cycle (its ECU_DIAG
-closes it), and hand them to the node's period function through
+Lockstep: send the period's frames, collect the ECU's cycle (an authenticated
+ECU_DIAG that answers this period closes it: a forged, replayed or late one
+does not, plant/node.py `closes_period`), and hand them to the node's period function through
 tools/harness/link.py (`BusLink.to_plant`, as `abs-sim simulate` does), which
 advances the plant one period. With --fault (bus faults, tools/harness/faults/)
 the plant process also transmits the third node's frames (flood, spoof,
@@ -38,7 +39,6 @@ from tools.harness.link import BusLink
 from tools.harness.proc import (OneLineParser, add_bus_arguments, add_key_arguments, exit_now, node_key,
                         positive_number, stop_flag, write_report)
 
-END_OF_CYCLE = "ECU_DIAG"
 REPLY_TIMEOUT = 5.0  # s of wall clock the lockstep plant waits for the ECU's reply to a period
 #: exit status of a lockstep run stopped because no reply came within --reply-timeout
 REPLY_TIMEOUT_STATUS = 3
@@ -102,11 +102,12 @@ def _frames_until(recv, t_end: float) -> list:
         frames.append(frame)
 
 
-def _power_up(bus, node: PlantNode, recv, end_id: int, sent: dict, args) -> None:
+def _power_up(bus, node: PlantNode, recv, sent: dict, args) -> None:
     """Realtime: the ECU runs before the driver brakes, as in a car. Period 0's frames (the
     car rolling at v0, brake demand 0, fresh E2E counters and freshness) go out once a period,
-    the plant's clock not started, until the ECU has closed a cycle (its ECU_DIAG) or
-    reply_timeout has passed; its answers are received as any frame. Without this the
+    the plant's clock not started, until the ECU has closed a cycle (an authentic ECU_DIAG
+    answering period 0) or reply_timeout has passed; its answers are received as any
+    frame. Without this the
     stop began before the ECU's first cycle (about ten periods of plain braking at its
     start), and its reference speed started from wheels that already slipped."""
     demand, node.brake_demand = node.brake_demand, 0.0
@@ -115,9 +116,10 @@ def _power_up(bus, node: PlantNode, recv, end_id: int, sent: dict, args) -> None
         while time.monotonic() < deadline:
             _send(bus, node.outgoing(), sent)
             heard = _frames_until(recv, time.monotonic() + args.period)
+            closed = any(node.closes_period(*frame) for frame in heard)
             for frame in heard:
                 node.receive(*frame)
-            if any(fid == end_id for fid, _ in heard):
+            if closed:
                 return
     finally:
         node.brake_demand = demand
@@ -138,7 +140,6 @@ def run(args, bus, key: bytes | None = None) -> dict:
     if args.period is None:
         args.period = codec.by_name["WHEEL_SPEEDS"].cycle_time / 1000.0
     node = make_node(args, codec, key)
-    end_id = codec.by_name[END_OF_CYCLE].frame_id
     link = BusLink(args.fault, args.seed, codec.db, args.period, args.bitrate,
                    origin=node.cruise_periods * args.period)
     sent: dict[int, int] = {}
@@ -151,7 +152,7 @@ def run(args, bus, key: bytes | None = None) -> dict:
     stop = stop_flag()  # SIGTERM, and Ctrl-C as SIGTERM: the trace is still written
     recv = frame_receiver(bus) if bus is not None else None  # (can_id, payload) or None
     if bus is not None and args.mode == "realtime" and not args.bound:
-        _power_up(bus, node, recv, end_id, sent, args)
+        _power_up(bus, node, recv, sent, args)
     start = time.monotonic()
     own = node.outgoing()  # period 0's frames
     for k in range(n_max):
@@ -183,7 +184,7 @@ def run(args, bus, key: bytes | None = None) -> dict:
                         misses_in_row += 1
                         break
                     heard.append(frame)
-                    if heard[-1][0] == end_id:
+                    if node.closes_period(*frame):  # authentic, and it answers this period
                         missed_last = False
                         misses_in_row = 0
                         break

@@ -6,7 +6,9 @@ accelerometer's LONG_ACCEL and WHEEL_SPEEDS last (the ECU's trigger); the
 ECU's inputs carry what the sensors give (plant/sensors.py: wheel speeds by
 edge timing, the accelerometer with bias, noise, grade and pitch), never
 the vehicle speed, which goes to PLANT_TRUTH_C for the log. It then
-takes VALVE_CMD (validated, dbc/rx.py) and the ECU's diagnostics, and
+takes VALVE_CMD and the ECU's reports (each validated, E2E and SecOC as
+every input, dbc/rx.py; the vehicle speed estimate only while its qualifier
+says valid), and
 advances the plant one period. Without a valid valve command (none yet, or
 older than the timeout) the valves are de-energised: build open, dump
 closed, plain braking, as a real hydraulic unit fails; such periods are
@@ -121,7 +123,7 @@ class PlantNode:
         self.accel_est = math.nan
         self.sensor_fault = 0  # ECU_DIAG.SensorFault
         # ECU_DIAG frames accepted and the last one's FaultReason (the ECU's invalid inputs):
-        # what the ECU said when no valve command came (unauthenticated: for the message only)
+        # what the ECU said when no valve command came
         self.diag_frames = 0
         self.fault_reason = 0
         self.k = 0
@@ -153,6 +155,8 @@ class PlantNode:
             for msg, entries in WHEEL_SIGNALS.items()}
         self.mode = 0
         self.stopped = False
+        self._diag_id = self.codec.by_name["ECU_DIAG"].frame_id
+        self._answers_index = self.rx.by_name["ECU_DIAG"].index["AnswersPeriod"]
 
     def _before_brake(self, t: float) -> bool:
         """Whether time t is a period of the drive before the stop (t < 0, to half a period)."""
@@ -223,9 +227,10 @@ class PlantNode:
             self.sensor_fault = self.rx.raw("ECU_DIAG", "SensorFault")
             self.diag_frames += 1
             self.fault_reason = self.rx.raw("ECU_DIAG", "FaultReason")
-        elif name == "ECU_REFSPEED":
+        elif name == "ECU_REFSPEED":  # the speed only while the ECU says it is valid (NaN else)
             est = self.sig["ECU_REFSPEED"]
-            self.v_est = est["VehicleSpeedEstimate"].to_si(self.rx.raw(name, "VehicleSpeedEstimate"))
+            self.v_est = (est["VehicleSpeedEstimate"].to_si(self.rx.raw(name, "VehicleSpeedEstimate"))
+                          if self.rx.raw(name, "VehicleSpeedValid") else math.nan)
             self.accel_est = est["AccelEstimate"].to_si(self.rx.raw(name, "AccelEstimate"))
         elif name in CTRL_FRAMES:  # raw -> Pa/s, Pa/s and e_tilde_1 by the DBC's scales
             ch = CTRL_FRAMES.index(name)
@@ -234,6 +239,15 @@ class PlantNode:
             self.theta_norm[ch] = sig["ThetaNorm"].to_si(self.rx.raw(name, "ThetaNorm"))
             self.observer_error[ch] = sig["ObserverError"].to_si(self.rx.raw(name, "ObserverError"))
         return status
+
+    def closes_period(self, frame_id: int, data: bytes) -> bool:
+        """True if the frame is an authentic ECU_DIAG (SecOC and E2E, dbc/rx.py `peek`) that
+        answers this period (its AnswersPeriod is k mod 65536): what ends the lockstep wait.
+        A forged, replayed or late one does not."""
+        if frame_id != self._diag_id:
+            return False
+        raw = self.rx.peek(frame_id, data)
+        return raw is not None and raw[self._answers_index] == self.k % self.period_modulo
 
     def run_period(self, frames: list) -> list:
         """Close period k and open k + 1: the frames received during k (the ECU's, in order) are

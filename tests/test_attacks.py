@@ -138,50 +138,141 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
-def test_an_earlier_runs_frames_replayed_through_the_hub_never_give_a_silent_result(tmp_path):
-    """A plain python-can client on the hub replays the golden log's WHEEL_SPEEDS and VALVE_CMD
-    frames (an earlier run) at about 400 frames/s into a live lockstep run: with SecOC on
-    (the default) none of them is accepted and the stop is within 1 % of nominal (measured:
-    exactly nominal, about 3800 frames replayed)."""
-    replayed = [(fid, data) for fid, data in
-                ((can_id(m), bytes(m.data)) for m in can.LogReader(str(GOLDEN)))
-                if fid in (ID["WHEEL_SPEEDS"], ID["VALVE_CMD"])]
+def _simulate_kpis(*argv) -> dict:
+    """The KPIs of `abs-sim simulate --json` with these options, in-process."""
+    import contextlib
+    import io
+
+    from tools.cli import main
+
+    out = io.StringIO()
+    with contextlib.redirect_stdout(out):
+        assert main(["simulate", "--json", *argv]) == 0
+    return json.loads(out.getvalue())
+
+
+#: The KPIs a live run under attack must share with `simulate` exactly.
+KPI_KEYS = ("stopping_distance_m", "stopping_time_s", "wheel_lock_s", "slip_rms_error",
+            "vehicle_speed_error_rms", "failsafe_entries")
+
+
+def _live_run(tmp_path, attack, *argv):
+    """`abs-sim run --json` of the paper stop with `attack(bus, proc)` run by a plain python-can
+    client on its hub once the run has started: (the finished run, what attack returned)."""
     port = _free_port()
-    proc = _cli_start(["run", "--scenario", "paper", "--reference", "table", "--mode", "lockstep", "--json",
-                       "--hub-port", str(port), "--log", str(tmp_path / "run.log")], tmp_path)
-    sent = 0
+    proc = _cli_start(["run", "--scenario", "paper", "--json", "--hub-port", str(port),
+                       "--log", str(tmp_path / "run.log"), *argv], tmp_path)
     try:
         work = _wait_until(lambda: list(tmp_path.glob("abs-run-*")), 60, "the work directory")[0]
         _wait_until(lambda: (work / "go").exists(), 60, "the start of the run")
-        bus = can.Bus(interface="remote", channel=f"ws://127.0.0.1:{port}/")
+        bus = can.Bus(interface="remote", channel=f"ws://127.0.0.1:{port}/", receive_own_messages=False)
         try:
-            while proc.poll() is None and sent < 20 * len(replayed):
-                fid, data = replayed[sent % len(replayed)]
-                try:
-                    fd = len(data) > 8  # the secured frames are CAN FD (a classic frame has 8 bytes)
-                    bus.send(can.Message(arbitration_id=fid, data=data, is_extended_id=False,
-                                         is_fd=fd, bitrate_switch=fd))
-                except Exception:  # noqa: BLE001 - the hub has gone: the run is over
-                    break
-                sent += 1
-                time.sleep(0.0025)  # the attacker's own pace, ~400 frames/s
+            got = attack(bus, proc)
         finally:
             close_bus(bus)  # the hub may have closed the connection first
     finally:
         done = _finish(proc)
-    assert sent > 100, "the replay did not reach the run"
     assert not done.left
-    # SecOC (the run's own fresh key): the earlier run's frames fail authentication, so the
-    # stop is the undisturbed one (within 1 % of nominal), and the attack is reported: one
-    # line per attacked message with its count, exit 1
+    return done, got
+
+
+def _send(bus, fid: int, data: bytes) -> None:
+    fd = len(data) > 8  # the secured frames are CAN FD (a classic frame has at most 8 bytes)
+    bus.send(can.Message(arbitration_id=fid, data=data, is_extended_id=False, is_fd=fd,
+                         bitrate_switch=fd))
+
+
+def _next_counter(m, genuine: bytes) -> bytes:
+    """`genuine` with the next alive counter and a valid E2E CRC, and the next freshness value:
+    all an attacker without the key can make (its MAC is the genuine one's, for other data)."""
+    from dbc.codec import authentic_length, data_id
+
+    n = authentic_length(m)
+    pdu = bytearray(genuine[:n])
+    e2e.protect(data_id(m), pdu, (e2e.counter_of(genuine) + 1) % e2e.COUNTER_MODULO, n)
+    fv = (int.from_bytes(genuine[n:n + 4], "big") + 1) % (1 << 32)
+    return bytes(pdu) + fv.to_bytes(4, "big") + genuine[n + 4:]
+
+
+def test_forged_ecu_reports_at_the_worst_moment_leave_the_stop_bit_identical(tmp_path):
+    """Right after the 240th WHEEL_SPEEDS (t about 1.2 s), before the ECU answers, a plain
+    python-can client sends ECU_DIAG as DLC 0, as a classic 8-byte frame, as the ECU's last
+    one with the next counter and a valid CRC, and that last one replayed; and the next-counter
+    copy of ECU_REFSPEED, ECU_CTRL_FRONT and ECU_RX_STATS. The lockstep waits for the ECU's own
+    ECU_DIAG, nothing forged is accepted, and the run equals `simulate`, exit 0 (at most 3
+    SecOC failures of a message are not yet an attack). Before: the first frame alone ended
+    the plant's wait, every later command was a period late (102.2 m, FAILSAFE, exit 1)."""
+    db = Codec().db
+    reports = ("ECU_DIAG", "ECU_REFSPEED", "ECU_CTRL_FRONT", "ECU_RX_STATS")
+
+    def attack(bus, proc):
+        last, seen, sent = {}, 0, []
+        while seen < 240:
+            m = bus.recv(30)
+            assert m is not None, "the run's frames did not arrive"
+            last[m.arbitration_id] = bytes(m.data)
+            seen += m.arbitration_id == ID["WHEEL_SPEEDS"]
+        diag = last[ID["ECU_DIAG"]]
+        frames = [(ID["ECU_DIAG"], b""), (ID["ECU_DIAG"], bytes(8)),
+                  (ID["ECU_DIAG"], _next_counter(db.get_message_by_name("ECU_DIAG"), diag)),
+                  (ID["ECU_DIAG"], diag)]
+        frames += [(ID[name], _next_counter(db.get_message_by_name(name), last[ID[name]]))
+                   for name in reports[1:]]
+        for fid, data in frames:
+            _send(bus, fid, data)
+            sent.append(fid)
+        return sent
+
+    done, sent = _live_run(tmp_path, attack)
+    assert len(sent) == 7
+    assert done.rc == 0, done.err
+    r = json.loads(done.out)
+    nominal = _simulate_kpis("--scenario", "paper")
+    assert {k: r.get(k) for k in KPI_KEYS} == {k: nominal.get(k) for k in KPI_KEYS}
+    assert r["plant_fallback_periods"] == 0 and r["stale_commands_refused"] == 0
+    # each forged secured frame failed SecOC once (a MAC of other data, or, when the genuine
+    # frame of that freshness value had already come, freshness); the short ones their DLC
+    failed = r["secoc_failures"]["plant"]
+    assert sum(failed["ECU_DIAG"].values()) == 2, failed
+    assert all(sum(failed[name].values()) == 1 for name in reports[1:]), failed
+
+
+def test_an_earlier_runs_frames_replayed_through_the_hub_never_give_a_silent_result(tmp_path):
+    """A plain python-can client on the hub replays every frame of the golden log (an earlier
+    run: every identifier, the ECU's reports and the plant's truth included) at about 1000
+    frames/s into a live lockstep run. With SecOC on (the default) none of them is accepted:
+    the stop equals `simulate`, and the run says it was attacked: one line per message that
+    failed SecOC more than 3 times, exit 1 (before: 113.6 m, wheel lock 9 s, a FAILSAFE count
+    made of forged ECU_DIAG frames)."""
+    replayed = [(can_id(m), bytes(m.data)) for m in can.LogReader(str(GOLDEN))]
+    assert len({fid for fid, _ in replayed}) == len(ID)  # every identifier of the DBC
+
+    def attack(bus, proc):
+        sent = 0
+        while proc.poll() is None and sent < 20 * len(replayed):
+            fid, data = replayed[sent % len(replayed)]
+            try:
+                _send(bus, fid, data)
+            except Exception:  # noqa: BLE001 - the hub has gone: the run is over
+                break
+            sent += 1
+            time.sleep(0.001)  # the attacker's own pace, ~1000 frames/s
+        return sent
+
+    done, sent = _live_run(tmp_path, attack, "--reference", "table")
+    assert sent > 1000, "the replay did not reach the run"
     assert done.rc == 1, done.err
     r = json.loads(done.out)
-    assert abs(r["stopping_distance_m"] / NOMINAL - 1) < 0.01, done.err
-    assert r["failsafe_entries"] == 0 and r["plant_fallback_periods"] == 0
+    nominal = _simulate_kpis("--scenario", "paper", "--reference", "table")
+    assert {k: r.get(k) for k in KPI_KEYS} == {k: nominal.get(k) for k in KPI_KEYS}
+    assert abs(r["stopping_distance_m"] / NOMINAL - 1) < 1e-9
+    assert r["plant_fallback_periods"] == 0 and r["stale_commands_refused"] == 0
     failed = r["secoc_failures"]
-    assert set(failed["plant"]) == {"VALVE_CMD"} and set(failed["ecu"]) == {"WHEEL_SPEEDS"}
-    for node, name in (("plant", "VALVE_CMD"), ("ecu", "WHEEL_SPEEDS")):
-        n = failed[node][name]
-        assert f"{node}: {name} failed SecOC {n['auth'] + n['freshness']} times" in done.err
+    assert {"VALVE_CMD", "ECU_DIAG", "ECU_REFSPEED"} <= set(failed["plant"])
+    assert {"WHEEL_SPEEDS", "BRAKE_DEMAND", "LONG_ACCEL", "REFERENCE_SLIP"} <= set(failed["ecu"])
+    for node, names in failed.items():
+        for name, n in names.items():
+            if n["auth"] + n["freshness"] > 3:
+                assert f"{node}: {name} failed SecOC {n['auth'] + n['freshness']} times" in done.err
     assert "the stop itself is unharmed" in done.err
-    print(f"replayed {sent} frames; exit {done.rc}; {done.out[:200]} {done.err[-400:]}")
+    print(f"replayed {sent} frames; exit {done.rc}; {done.out[:200]} {done.err[-600:]}")

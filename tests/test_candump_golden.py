@@ -7,15 +7,18 @@ firmware ECU, recorded after the merge of issue 10's SecOC and lockstep binding
 VALVE_CMD.AnswersPeriod), re-recorded after the table-gain term of the adaptive
 law (issue 9) changed the default firmware, and again after issue 12 (the sensors:
 WHEEL_SPEEDS without the vehicle speed, LONG_ACCEL, PLANT_TRUTH_C, the ECU's
-ECU_REFSPEED and ECU_DIAG.SensorFault), cut after the 300th ECU_DIAG
-(`head -n 3015 X`).
+ECU_REFSPEED and ECU_DIAG.SensorFault), and again when the ECU's own frames
+were secured (ECU_DIAG, ECU_REFSPEED, ECU_CTRL_*, ECU_RX_STATS as CAN FD
+frames with E2E and SecOC; ECU_DIAG.AnswersPeriod), now with
+`--reference table` (the default became onboard), cut after the 300th
+ECU_DIAG (`head -n 3015 X`).
 tests/data/golden_ecu_fault.log is the first 200 periods of the same run with
 `--fault drop:0.05 --fault corrupt:0.02 --fault spoof:WHEEL_SPEEDS:0.5
---seed 1` (`head -n 1510 X`; after issue 12 `head -n 2110 X`): the plant's frames, the third node's spoofed
-WHEEL_SPEEDS from 0.5 s, and the ECU's answers as they were on the wire.
+--seed 1 --reference table` (`head -n 2110 X`, the 200th ECU_DIAG): the
+plant's frames, the third node's spoofed WHEEL_SPEEDS from 0.5 s, and the ECU's answers as they were on the wire.
 Both are recorded WITH --no-secoc: a MAC depends on the run's key, which is
 fresh per run and never stored, so the golden frames carry zero SecOC bytes
-(8..19) and the nodes here are made without a key. The SecOC path itself is
+(the last 12 bytes of each secured frame) and the nodes here are made without a key. The SecOC path itself is
 replayed by `test_the_golden_input_re_protected_with_a_test_key_gives_the_same_frames`:
 the logged inputs re-secured with a key made at test time.
 
@@ -191,8 +194,8 @@ def test_the_ecu_process_takes_the_flood_model_s_bus_capacity_from_bitrate(bitra
 def test_the_golden_input_re_protected_with_a_test_key_gives_the_same_frames():
     """SecOC on: each logged input frame re-secured in log order with a key made here (none is
     stored); the ECU node with that key answers with the golden frames' authentic bytes
-    (0..7), and its secured frames pass a Verifier of the same key (fresh FV 1, 2, ...)."""
-    from dbc.codec import AUTHENTIC_BYTES, data_id
+    (the authentic PDU), and its secured frames pass a Verifier of the same key (fresh FV 1, 2, ...)."""
+    from dbc.codec import authentic_length, data_id
     from dbc.secoc import OK, Protector, Verifier, new_key
 
     key = new_key()
@@ -204,7 +207,7 @@ def test_the_golden_input_re_protected_with_a_test_key_gives_the_same_frames():
     for fid, data in to_ecu:
         m = by_id.get(fid)
         if m is not None and data_id(m) and len(data) == m.length:
-            data = protector.protect(data_id(m), data[:AUTHENTIC_BYTES])
+            data = protector.protect(data_id(m), data[:authentic_length(m)])
             secured += 1
         sent += node.receive(fid, data)
     # 300 periods x 4 secured inputs (issue 12: LONG_ACCEL beside WHEEL_SPEEDS, REFERENCE_SLIP, BRAKE_DEMAND)
@@ -212,7 +215,8 @@ def test_the_golden_input_re_protected_with_a_test_key_gives_the_same_frames():
     assert [fid for fid, _ in sent] == [fid for fid, _ in from_ecu]
     for (fid, got), (_, golden) in zip(sent, from_ecu):
         if data_id(by_id[fid]):
-            assert got[:AUTHENTIC_BYTES] == golden[:AUTHENTIC_BYTES]
+            n = authentic_length(by_id[fid])
+            assert got[:n] == golden[:n]
             assert verifier.verify(data_id(by_id[fid]), got) == OK
         else:
             assert got == golden

@@ -119,8 +119,9 @@ def test_encode_decode_round_trip_within_half_an_lsb(m):
             s = m.get_signal_by_name(name)
             assert abs(decoded[name] - v) <= 0.5 * s.scale * (1 + 1e-9), (name, v, decoded[name])
         if did:
-            assert e2e.crc_ok(did, payload[:8])  # the authentic PDU; no key: bytes 8.. zero
-            assert payload[8:] == bytes(len(payload) - 8)
+            n = m.length - 12  # the authentic PDU; no key: the 12 SecOC bytes zero
+            assert e2e.crc_ok(did, payload[:n], n)
+            assert payload[n:] == bytes(12)
             assert decoded["AliveCounter"] == e2e.counter_of(payload) == counter[0]
             assert decoded["CRC"] == payload[0]
             counter[0] = (counter[0] + 1) % e2e.COUNTER_MODULO
@@ -150,7 +151,11 @@ def test_encode_rejects_out_of_range_values(m):
 def test_encode_rejects_values_just_above_the_maximum(m, data):
     """Including values between the maximum and the next raw step."""
     codec = Codec(DB)
-    s = data.draw(st.sampled_from([s for s in m.signals if s.name not in E2E_SIGNALS]))
+    # signals with a value table are left out: cantools skips the range check of a physical
+    # value there (it may be a choice name); their raw ranges are checked by
+    # test_raw_fast_path_encodes_as_cantools_or_falls_back
+    s = data.draw(st.sampled_from([s for s in m.signals if s.name not in E2E_SIGNALS
+                                   and not s.conversion.choices]))
     # cantools tolerates 1e-6 LSB beyond the limits (float noise); anything further is out
     over = data.draw(st.floats(s.maximum + 1e-5 * s.scale, s.maximum + 100 * s.scale,
                                allow_nan=False))

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-from dbc.codec import DBC_PATH, data_id, load
+from dbc.codec import DBC_PATH, data_id, load, secured
 from ecu.firmware.qformat import BRAKE_DEMAND_SHIFT, DUTY_FULL, Q15
 
 SPEED_LSB = 0.01  # rad/s and m/s: equal, so the firmware's slip (1) cancels them
@@ -19,6 +19,9 @@ SLIP_LSB = 1.0 / Q15
 
 NODES = {"ECU", "PLANT", "ROAD_OBSERVER", "SENSOR_CLUSTER"}  # issue 12: the accelerometer
 CONTROL_PATH = ("WHEEL_SPEEDS", "VALVE_CMD", "REFERENCE_SLIP", "BRAKE_DEMAND", "LONG_ACCEL")
+#: The ECU's reports: the plant reads them (lockstep, mode, estimates), so they are protected too.
+ECU_REPORTS = ("ECU_DIAG", "ECU_CTRL_FRONT", "ECU_CTRL_REAR", "ECU_RX_STATS", "ECU_REFSPEED")
+PROTECTED = CONTROL_PATH + ECU_REPORTS
 
 DB = load()
 MESSAGES = DB.messages
@@ -77,7 +80,7 @@ def test_every_message_is_fully_described(m):
     assert m.comment and m.comment.strip(), f"{m.name} has no CM_ BO_ comment"
 
 
-@pytest.mark.parametrize("name", CONTROL_PATH)
+@pytest.mark.parametrize("name", PROTECTED)
 def test_control_path_carries_the_e2e_profile_1_layout(name):
     m = BY_NAME[name]
     assert data_id(m) > 0
@@ -93,14 +96,17 @@ def test_control_path_carries_the_e2e_profile_1_layout(name):
 
 
 def test_control_path_data_ids_are_distinct():
-    ids = [data_id(BY_NAME[n]) for n in CONTROL_PATH]
+    ids = [data_id(BY_NAME[n]) for n in PROTECTED]
     assert len(set(ids)) == len(ids), ids
 
 
-def test_only_the_control_path_is_protected():
-    """Receivers check CRC and counter exactly where the DBC gives a Data ID."""
+def test_every_frame_a_node_receives_is_protected_and_secured():
+    """Receivers check CRC, counter and MAC exactly where the DBC gives a Data ID: on every
+    message some node receives; only the log's truth frames, which none does, go bare."""
     protected = {m.name for m in MESSAGES if data_id(m)}
-    assert protected == set(CONTROL_PATH)
+    assert protected == set(PROTECTED) == {m.name for m in MESSAGES if m.receivers}
+    assert all(secured(BY_NAME[name]) for name in PROTECTED)
+    assert not any(secured(m) or data_id(m) for m in MESSAGES if m.name in LOG_ONLY)
 
 
 def _sig(msg, sig):
@@ -154,8 +160,8 @@ def _bits(message, signal):
 
 @pytest.mark.parametrize("m", MESSAGES, ids=_ids(MESSAGES))
 def test_signals_fit_their_frame_without_overlap(m):
-    if m.is_fd:  # the secured control frames and ECU_RX_STATS (CAN FD lengths)
-        assert m.length in (12, 20), f"{m.name}: {m.length} bytes"
+    if m.is_fd:  # the secured frames (CAN FD lengths): authentic PDU + 12 SecOC bytes
+        assert m.length in (20, 24, 32), f"{m.name}: {m.length} bytes"
     else:
         assert 0 < m.length <= 8, "classic CAN frame"
     used: dict[int, str] = {}

@@ -244,8 +244,8 @@ def _hand_log(path: Path) -> None:
             data = bytes([data[0] ^ 0x55]) + data[1:]
         send(fid, data)
         send(*ecu.encode("ECU_DIAG", {"Mode": 1, "FaultReason": 0, "DeadlineMisses": 0,
-                                      "Cycle": k, "SlipFront": 0.2, "SlipRear": 0.2,
-                                      "SensorFault": 0}))
+                                      "Cycle": k, "AnswersPeriod": k, "SlipFront": 0.2,
+                                      "SlipRear": 0.2, "SensorFault": 0}))
         if k == 15:
             send(0x7FF, b"\x01\x02")
     writer.stop()
@@ -379,15 +379,17 @@ def test_with_secoc_a_spoofed_run_stays_active_and_ecu_rx_stats_count_the_reject
 
 def test_a_fuzzed_log_still_gives_the_run_s_kpis(tmp_path):
     """20,000 random frames on the bus (fuzz): junk on 0x100 opens no period, junk on the
-    unprotected PLANT_TRUTH_B / ECU_DIAG is out of step and not used, so the time axis and
-    the stopping distance are the run's."""
+    protected ECU_DIAG fails its checks (a classic DLC: never the 24-byte frame), junk on
+    the unprotected PLANT_TRUTH_B is out of step and not used, so the time axis and the
+    stopping distance are the run's."""
     log, run_kpi = _run_with_fault(tmp_path, "fuzz:20000", "fuzz.log")
     ins = inspect_log.inspect_log(log)
     rep = ins.report
     assert abs(rep["stopping_distance_m"] / run_kpi["stopping_distance_m"] - 1) < 0.01
     assert rep["time_axis"]["simtime_max_deviation_ms"] <= 10.0
     junk = {m["name"]: m["implausible"] for m in rep["messages"]}
-    assert junk["PLANT_TRUTH_B"] > 0 and junk["ECU_DIAG"] > 0
+    dlc = {m["name"]: m["dlc_errors"] for m in rep["messages"]}
+    assert junk["PLANT_TRUTH_B"] > 0 and dlc["ECU_DIAG"] > 0 and junk["ECU_DIAG"] == 0
     assert len(rep["unknown"]) > 1000 and "more unknown identifiers" in inspect_log.text(ins)
 
 

@@ -1,13 +1,19 @@
 """`python -m plant`'s choices (plant/__main__.py): in lockstep a valve command is applied only
-in the period it answers, in realtime one answering a recent period is applied late."""
+in the period it answers, in realtime one answering a recent period is applied late, and only
+an authentic ECU_DIAG that answers the period ends the lockstep wait for it."""
 from __future__ import annotations
 
-from dbc.codec import Codec
+from dbc import e2e
+from dbc.bus import can_id, message
+from dbc.codec import Codec, authentic_length, data_id
 from ecu.calibration import DEFAULT_CALIBRATION as CAL
 from ecu.node import EcuNode
-from plant.__main__ import make_node, parse
+from plant.__main__ import make_node, parse, run
+from plant.node import ROW_FIELDS
 
 KEY = bytes(range(16))
+DIAG_ID = Codec().by_name["ECU_DIAG"].frame_id
+ID_WHEEL_SPEEDS = Codec().by_name["WHEEL_SPEEDS"].frame_id
 
 def _late_answer(mode: str):
     """The plant hears nothing in period 0 and the ECU's answer to period 0 in period 1."""
@@ -57,3 +63,120 @@ def test_an_onboard_plant_and_a_table_ecu_say_so():
                               "ecu_fault_reason": node.fault_reason}, "onboard")
     assert "waits for REFERENCE_SLIP" in line and "give both nodes the same --reference" in line
     assert "same bus" in no_command_reason({"ecu_diag_heard": 0}, "onboard")
+
+
+class EcuBus:
+    """A bus on which a real EcuNode answers every period of the plant, and an attacker's frames
+    (`forge(k, ecu_frames)`) go on the wire between the plant's WHEEL_SPEEDS and the ECU's
+    answer: the worst moment for the lockstep."""
+
+    def __init__(self, key, forge) -> None:
+        self.ecu = EcuNode("fixed", CAL, codec=Codec(key=key), key=key)
+        self.forge = forge
+        self.queue: list = []
+        self.k = 0
+
+    def send(self, msg) -> None:
+        out = self.ecu.receive(can_id(msg), bytes(msg.data))
+        if out:
+            self.queue += self.forge(self.k, out) + out
+            self.k += 1
+
+    def recv(self, timeout=None):
+        return message(*self.queue.pop(0)) if self.queue else None
+
+
+def _lockstep(key, forge=lambda k, out: []):
+    """`python -m plant`'s run() for 0.5 s of the paper stop against EcuBus."""
+    args = parse(["--reference", "table", "--max-time", "0.5", "--reply-timeout", "0.01"]
+                 + ([] if key else ["--no-secoc"]))
+    return run(args, EcuBus(key, forge), key)
+
+
+def _diag(out):
+    return next(f for f in out if f[0] == DIAG_ID)
+
+
+def _forged_diag(k: int, genuine: bytes, answers: int) -> tuple:
+    """An ECU_DIAG with the alive counter after `genuine`'s, a valid E2E CRC, the period
+    `answers`, and a MAC its sender cannot compute (zeros)."""
+    m = Codec().by_name["ECU_DIAG"]
+    n = authentic_length(m)
+    values = m.decode(genuine, scaling=False, decode_choices=False)
+    values.update(AnswersPeriod=answers % 65536, SecOCFreshness=0, SecOCMac=0)
+    pdu = bytearray(m.encode(values, scaling=False)[:n])
+    e2e.protect(data_id(m), pdu, (e2e.counter_of(genuine) + 1) % e2e.COUNTER_MODULO, n)
+    return DIAG_ID, bytes(pdu) + genuine[n:n + 4] + bytes(8)
+
+
+def _fingerprint(result):
+    """The run's rows (repr: a NaN equal to a NaN) and its lockstep counts."""
+    return (repr(result["rows"]), result["stale_commands_refused"], result["missed_cycles"],
+            result["fallback_periods"], result["reply_timeout_at"])
+
+
+def test_only_an_authentic_ecu_diag_of_this_period_closes_the_lockstep_period():
+    """A forged ECU_DIAG (DLC 0, classic 8 bytes, or E2E-valid with the next counter and this
+    period but no MAC) or a replayed one (the ECU's previous, genuine) between WHEEL_SPEEDS
+    and the ECU's answer leaves the plant's run identical: it waits for the ECU's own. (Before:
+    one such frame, on its identifier alone, ended the wait; every later command then came a
+    period late and was refused.)"""
+    nominal = _fingerprint(_lockstep(KEY))
+    assert nominal[1:] == (0, 0, 0, None) and nominal[0].count("), (") == 100, nominal[1:]  # 101 rows
+    last = {}
+
+    def replay(k, out):
+        old, last["diag"] = last.get("diag"), _diag(out)
+        return [old] if old else []
+
+    attacks = {
+        "dlc 0": lambda k, out: [(DIAG_ID, b"")],
+        "classic": lambda k, out: [(DIAG_ID, bytes(8))],
+        "no MAC": lambda k, out: [_forged_diag(k, _diag(out)[1], k)],
+        "replay": replay,
+    }
+    for name, forge in attacks.items():
+        result = _lockstep(KEY, forge)
+        assert _fingerprint(result) == nominal, name
+        assert result["secoc"]["by_message"].get("ECU_DIAG") or name in ("dlc 0", "classic"), name
+
+
+def test_without_secoc_an_ecu_diag_of_another_period_does_not_close_it():
+    """--no-secoc: a frame with a valid E2E CRC and the next counter can be forged, but one
+    that answers another period (k - 1: a late or replayed cycle) still does not end the wait:
+    the stop and every command are the undisturbed run's. (The forger does take the trace's
+    mode column: the genuine frames then repeat its counter and make ECU_DIAG suspect, which
+    is what SecOC is for.)"""
+    mode = ROW_FIELDS.index("mode")
+
+    def without_mode(result):
+        rows = [row[:mode] + row[mode + 1:] for row in result["rows"]]
+        return (repr(rows),) + _fingerprint(result)[1:]
+
+    nominal = without_mode(_lockstep(None))
+    result = _lockstep(None, lambda k, out: [_forged_diag(k, _diag(out)[1], k - 1)])
+    assert without_mode(result) == nominal and nominal[1:] == (0, 0, 0, None)
+
+
+def test_the_closing_check_is_authenticity_and_the_period():
+    """PlantNode.closes_period on its own: the ECU's ECU_DIAG answering period 0 closes it,
+    the same after it was received (replayed), a copy with one bit flipped, or one answering
+    another period do not."""
+    args = parse(["--reference", "table"])
+    args.period = 0.005
+    node = make_node(args, Codec(key=KEY), KEY)
+    ecu = EcuNode("fixed", CAL, codec=Codec(key=KEY), key=KEY)
+    fid, diag = _diag(ecu.run_period(node.outgoing()))
+    flipped = bytearray(diag)
+    flipped[3] ^= 1
+    assert node.closes_period(fid, diag)
+    assert not node.closes_period(fid, bytes(flipped))
+    assert not node.closes_period(fid, _forged_diag(0, diag, 0)[1])
+    assert not node.closes_period(ID_WHEEL_SPEEDS, diag)
+    node.receive(fid, diag)
+    assert not node.closes_period(fid, diag)  # replayed: its freshness is spent
+    node.k = 1
+    fid, diag1 = _diag(ecu.run_period(node.outgoing()))
+    assert node.closes_period(fid, diag1)
+    node.k = 2  # the same frame, a period later: it answers period 1
+    assert not node.closes_period(fid, diag1)

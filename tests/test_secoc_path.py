@@ -13,7 +13,7 @@ from pathlib import Path
 import pytest
 
 from dbc import e2e, rx, secoc
-from dbc.codec import AUTHENTIC_BYTES, Codec, data_id, load
+from dbc.codec import AUTHENTIC_BYTES, Codec, authentic_length, data_id, load
 from ecu.calibration import DEFAULT_CALIBRATION
 from ecu.node import EcuNode
 
@@ -125,6 +125,29 @@ def test_the_codec_secures_bytes_8_to_19_and_without_a_key_leaves_them_zero():
                 assert decoded["SecOCMac"] == int.from_bytes(frame[12:20], "big")
             else:
                 assert frame[8:] == bytes(12)
+
+
+@pytest.mark.parametrize("name", ["ECU_DIAG", "ECU_CTRL_FRONT", "ECU_RX_STATS", "ECU_REFSPEED"])
+def test_the_ecu_s_reports_are_secured_in_their_last_12_bytes(name):
+    """The ECU's own frames (24, 32 and 20 bytes): E2E over the authentic PDU (the frame less
+    12 bytes), the DBC's SecOC fields where dbc/secoc.py writes them, verified by the plant's
+    receive path; a bit flipped anywhere in the authentic PDU fails it."""
+    key = secoc.new_key()
+    m = DB.get_message_by_name(name)
+    n = authentic_length(m)
+    assert n == m.length - 12 and n >= 8
+    frame = _genuine(Codec(key=key), name, value=1)
+    assert len(frame) == m.length and m.is_fd
+    assert e2e.crc_ok(data_id(m), frame[:n], n)
+    decoded = m.decode(frame, scaling=False)
+    assert decoded["SecOCFreshness"] == int.from_bytes(frame[n:n + 4], "big") == 1
+    assert decoded["SecOCMac"] == int.from_bytes(frame[n + 4:], "big")
+    assert rx.RxValidator(DB, "PLANT", secoc.Verifier(key)).feed(m.frame_id, frame, 0.0) == e2e.OK
+    for bit in range(8, 8 * n):  # the CRC byte itself aside
+        bad = bytearray(frame)
+        bad[bit // 8] ^= 1 << (bit % 8)
+        v = rx.RxValidator(DB, "PLANT", secoc.Verifier(key))
+        assert v.feed(m.frame_id, bytes(bad), 0.0) == rx.AUTH, bit
 
 
 def test_a_wrong_key_gets_nothing_accepted_and_the_ecu_reports_it_in_ecu_rx_stats():

@@ -262,15 +262,22 @@ def test_fd_frame_bits_follow_the_linux_table(n, bits):
     assert fd_frame_bits(n) == fd_bits(n) == bits
 
 
-def test_the_secured_control_frames_take_187_us_at_500k_2m_and_544_us_without_brs():
+def test_the_secured_frames_take_187_to_247_us_at_500k_2m_and_544_us_without_brs():
     db = cantools.database.load_file(str(ROOT / "dbc" / "abs.dbc"))
     brs = {m["name"]: m for m in timing.analyse(db, bitrate=500000)["messages"]}
     plain = {m["name"]: m for m in timing.analyse(db, bitrate=500000, data_bitrate=None)["messages"]}
-    for name in ("WHEEL_SPEEDS", "VALVE_CMD", "REFERENCE_SLIP", "BRAKE_DEMAND"):
+    for name in ("WHEEL_SPEEDS", "VALVE_CMD", "REFERENCE_SLIP", "BRAKE_DEMAND", "ECU_REFSPEED"):
         assert brs[name]["fd"] and brs[name]["brs"] and brs[name]["frame_bits"] == 272
         assert brs[name]["frame_time_us"] == pytest.approx(187.0, abs=1e-9)
         assert plain[name]["frame_time_us"] == pytest.approx(544.0, abs=1e-9)
-    assert not brs["ECU_DIAG"]["fd"] and brs["ECU_DIAG"]["frame_time_us"] == pytest.approx(270.0)
+    # the 24-byte ECU reports: 312 bits, 34 of them at 500 k and 278 at 2 M; the 32-byte
+    # ECU_RX_STATS 392 bits; the log's classic 8-byte frames 135 bits at 500 k
+    for name, n, us in (("ECU_DIAG", 24, 207.0), ("ECU_CTRL_FRONT", 24, 207.0),
+                        ("ECU_RX_STATS", 32, 247.0)):
+        assert brs[name]["fd"] and brs[name]["frame_bits"] == fd_bits(n)
+        assert brs[name]["frame_time_us"] == pytest.approx(1e6 * (34 / 500e3 + (fd_bits(n) - 34) / 2e6))
+        assert brs[name]["frame_time_us"] == pytest.approx(us)
+    assert not brs["PLANT_TRUTH_A"]["fd"] and brs["PLANT_TRUTH_A"]["frame_time_us"] == pytest.approx(270.0)
 
 
 def test_the_project_dbc_does_not_fit_at_125k():
@@ -302,12 +309,14 @@ def test_cli_timing_data_bitrate_and_no_brs_change_the_fd_frames(capsys):
 
 
 def test_cli_timing_text_has_the_table_load_and_verdict(capsys):
-    assert main(["timing", "--bitrate", "250000"]) == 0
+    assert main(["timing", "--bitrate", "125000"]) == 0
     out = capsys.readouterr().out
     assert "WCRT ms" in out and "WHEEL_SPEEDS" in out and "0x100" in out
-    # issue 12: with LONG_ACCEL, ECU_REFSPEED and PLANT_TRUTH_C (5 ms) the DBC no longer fits
-    # 250 kbit/s (PLANT_TRUTH_C misses its deadline, docs/CAN_TIMING.md); 500 kbit/s does
+    # 125 kbit/s with a 2 Mbit/s data phase: 107 % worst case, PLANT_TRUTH_C misses its
+    # deadline (docs/CAN_TIMING.md); 250 kbit/s (64 %) and 500 kbit/s fit
     assert "worst-case bus load:" in out and "verdict: NOT schedulable" in out
+    assert main(["timing", "--bitrate", "250000"]) == 0
+    assert "verdict: schedulable" in capsys.readouterr().out
     assert main(["timing"]) == 0
     assert "verdict: schedulable" in capsys.readouterr().out
 

@@ -129,6 +129,7 @@ class RefSpeed:
             self.jumped[i] = False
             self.jump_recent[i] = 0
         self.started = False
+        self.valid = False  # ECU_REFSPEED.VehicleSpeedValid: the estimate is supported
         self.v_ref_q16 = 0
         self.v_ref_raw = 0
         self.accel_q8 = 0
@@ -274,6 +275,10 @@ class RefSpeed:
             v_new = 0
         self.v_ref_q16 = v_new
         self.v_ref_raw = (v_new + HALF_Q16) >> Q16_SHIFT  # round to raw 0.01 m/s
+        # the qualifier: regulation (its probe windows anchor v) or a plausible wheel within the
+        # band supports v; else (every wheel locked without ABS) v is the accelerometer's alone
+        self.valid = wheel_valid and not self.wheels_failed() and (
+            regulating or (v_w >= 0 and (v_w << Q15_SHIFT) >= v_new * rc.keep_q15))
         self.accel_raw = (self.accel_q8 + (1 << (Q8_FRAC - 1))) >> Q8_FRAC
         self.decel_raw = -self.accel_raw
         # the tyres' deceleration (the specific force): a_hat with the learnt offset added back,

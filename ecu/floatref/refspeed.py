@@ -49,6 +49,7 @@ class FloatRefSpeed:
         self.jumped = [False] * n  # ... and it got there by a step no wheel makes
         self.jump_recent = [0] * n  # periods left of the memory of such a step
         self.started = False
+        self.valid = False  # ECU_REFSPEED.VehicleSpeedValid: the estimate is supported
         self.v_ref = 0.0
         self.accel_hat = 0.0
         self.force_decel = 0.0  # m/s^2, the tyres' deceleration: -a_hat less the grade's part
@@ -164,6 +165,9 @@ class FloatRefSpeed:
             self.drift = 0.0
             self.probe_channel = -1
         self.v_ref = max(v_new, 0.0)
+        # the qualifier (the firmware's): regulation or a plausible wheel within the band
+        self.valid = wheel_valid and not self.wheels_failed() and (
+            regulating or (bool(wheels) and v_w >= (1.0 - rc.implausible_slip) * self.v_ref))
         # the tyres' deceleration (the specific force): a_hat with the learnt offset added back
         self.force_decel = max(0.0, -(self.accel_hat + self.bias))
         front, rear = self.failed[0], self.failed[-1]

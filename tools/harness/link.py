@@ -121,9 +121,11 @@ class BusLink:
 
 
 class EcuPort:
-    """The ECU process's side of the link: frames one at a time off the bus; a period closes at
-    the plant's WHEEL_SPEEDS after the third node's frames of it (their number follows from
-    the seed), so a frame the injector later drops never stalls the handshake."""
+    """The ECU process's side of the link: frames one at a time off the bus. Without bus faults
+    each goes to the node at once (its cycle runs on an accepted WHEEL_SPEEDS); with them a
+    period closes at the plant's WHEEL_SPEEDS after the third node's frames of it (their number follows from
+    the seed), so a frame the injector later drops never stalls the handshake; only an
+    authentic one (dbc/rx.py `peek`) closes it, so no other sender can."""
 
     def __init__(self, node: EcuNode, link: BusLink) -> None:
         self.node = node
@@ -134,8 +136,12 @@ class EcuPort:
 
     def push(self, frame_id: int, data: bytes) -> list:
         """One received frame; the ECU's frames when it closes a period, [] otherwise."""
+        if not self.link.clocked:  # no bus faults: each frame as it comes, a cycle on the trigger
+            return self.node.receive(frame_id, data)
         self.frames.append((frame_id, data))
         if frame_id != self.trigger or len(self.frames) <= len(self.link.wire(self.k)):
+            return []
+        if self.node.rx.peek(frame_id, data) is None:  # forged or replayed: not the plant's
             return []
         out = self.link.to_ecu(self.node, self.k, self.frames)
         self.k += 1

@@ -5,7 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from dbc import secoc as _secoc
-from dbc.codec import AUTHENTIC_BYTES, data_id, secured
+from dbc.codec import authentic_length, data_id, secured
 from ecu.firmware.mode import FAILSAFE
 from tools.analysis.inspection.attack import attack_signs
 from tools.analysis.inspection.columns import MODE_NAMES, fault_names
@@ -41,7 +41,7 @@ def secoc_counts(log: LogData, db, key: bytes | None = None) -> dict:
         if len(fr.data) != m.length:
             c["wrong_length"] += 1
             continue
-        c["present" if any(fr.data[AUTHENTIC_BYTES:]) else "zero"] += 1
+        c["present" if any(fr.data[authentic_length(m):]) else "zero"] += 1
         if key is not None:
             v = verifiers.setdefault(fr.channel, _secoc.Verifier(key))
             verdict = v.verify(data_id(m), bytes(fr.data))

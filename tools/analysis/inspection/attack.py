@@ -9,7 +9,7 @@ frames with a valid CRC count (a corrupted frame is a fault, not an attack)."""
 from __future__ import annotations
 
 from dbc import e2e
-from dbc.codec import data_id
+from dbc.codec import authentic_length, data_id
 
 
 def attack_signs(frames, db) -> tuple[dict, list[str]]:
@@ -29,7 +29,7 @@ def attack_signs(frames, db) -> tuple[dict, list[str]]:
             continue
         did = data_id(m)
         if did:
-            if not e2e.crc_ok(did, data):
+            if not e2e.crc_ok(did, data, authentic_length(m)):
                 continue
             prev = last.get(m.frame_id)
             if prev is not None and e2e.counter_of(prev) == e2e.counter_of(data) and prev != data:

@@ -80,9 +80,8 @@ class Replayed:
 
 #: unprotected periodic messages with signals that step from frame to frame: (signal, lowest
 #: and highest step as a multiple of the unit, the unit: 1 or the WHEEL_SPEEDS period, modulo);
-#: DeadlineMisses only grows (it saturates at 255)
-SEQUENCES = {"ECU_DIAG": (("Cycle", 0, 6, None, 256), ("DeadlineMisses", 0, 6, None, None)),
-             "PLANT_TRUTH_B": (("SimTime", 1, 12, "period", None),)}
+#: the protected messages (the ECU's included) have their alive counter instead
+SEQUENCES = {"PLANT_TRUTH_B": (("SimTime", 1, 12, "period", None),)}
 
 
 def plausible(m, decoded: dict, seq_last: dict, seq_rejected: dict, period: float | None) -> bool:

@@ -180,6 +180,10 @@ def main(argv=None) -> int:
     problem = wrong_key(stats["secoc"])
     if problem is None and stats["secoc"] is not None and not stats["secoc"]["accepted"]:
         problem = "nothing authenticated arrived: no input was ever valid"
+    if problem is None and node.plant_period_us is not None:
+        problem = (f"the plant runs a period of {node.plant_period_us / 1000:g} ms, this ECU "
+                   f"{node.period_us / 1000:g} ms (--period): it did not regulate; give both "
+                   "nodes the same --period")
     if problem:
         print(f"ecu: {problem}", file=sys.stderr)
         return 1

@@ -11,7 +11,9 @@ Sends per cycle: VALVE_CMD first; every second cycle ECU_CTRL_FRONT /
 ECU_CTRL_REAR; every twentieth ECU_RX_STATS (the DBC cycle times at 5 ms);
 ECU_DIAG last, which closes the cycle. Before every input has arrived once
 (power-up) only ECU_DIAG goes out, STANDBY with the missing inputs as its
-fault reason: no valve command, so the plant's valves stay de-energised.
+fault reason: no valve command, so the plant's valves stay de-energised;
+the same, with PeriodMismatch, while the plant's period
+(BRAKE_DEMAND.PlantPeriodUs) is not the calibration's.
 
 The controller is any registered one (ecu/registry.py), built by name and
 run through the contract of ecu/contract.py. The vehicle speed of every
@@ -130,6 +132,11 @@ class EcuNode:
         self._demand_slot = self.rx.by_name["BRAKE_DEMAND"]
         self._demand_accepted = 0
         self.period_modulo = message_signals("BRAKE_DEMAND", self.codec.db)["PlantPeriod"].raw_max + 1
+        # the calibration's period against the plant's (BRAKE_DEMAND.PlantPeriodUs): a plant of
+        # another period is not regulated (ECU_DIAG.PeriodMismatch); its period, us, once seen
+        self.period_us = message_signals("BRAKE_DEMAND", self.codec.db)["PlantPeriodUs"].clamp(
+            round(cal.period * 1e6))
+        self.plant_period_us: int | None = None
 
     def theta_si(self) -> list | None:
         """The rule weights theta per channel now (Pa/s), None for a controller without them."""
@@ -178,6 +185,17 @@ class EcuNode:
         """(y_m, s_hat) per channel of the onboard estimator after the last cycle, or None."""
         return self.ctrl.onboard_reference() if self.onboard else None
 
+    def period_mismatch(self) -> bool:
+        """True if the plant's BRAKE_DEMAND says another period than the calibration's: the
+        ECU's timing, filters and gains are for its own period, so it does not regulate."""
+        if self.rx.by_name["BRAKE_DEMAND"].last_ok is None:
+            return False
+        plant = self.rx.raw("BRAKE_DEMAND", "PlantPeriodUs")
+        if plant == self.period_us:
+            return False
+        self.plant_period_us = plant
+        return True
+
     def _track_plant_period(self) -> None:
         """The plant period this cycle answers: the PlantPeriod of a BRAKE_DEMAND accepted since
         the last cycle, else the last one plus one (a lost BRAKE_DEMAND does not make the
@@ -198,12 +216,14 @@ class EcuNode:
         enc = self.codec.encode
         to = self.encoders
         self._track_plant_period()
-        if not self.ready():
+        mismatch = self.period_mismatch()
+        if mismatch or not self.ready():
             missing = 0
             for name, bits in self.inputs:
                 if rx.by_name[name].last_ok is None:
                     missing |= bits
             return [enc("ECU_DIAG", {"Mode": fw_modes.STANDBY, "FaultReason": missing,
+                                     "PeriodMismatch": int(mismatch),
                                      "DeadlineMisses": to.deadline(self.deadline_misses),
                                      "Cycle": 0, "AnswersPeriod": self.plant_period,
                                      **dict.fromkeys(DIAG_SLIPS, 0), "SensorFault": 0},
@@ -262,7 +282,7 @@ class EcuNode:
                           scaling=False))
         # ECU_DIAG last: it closes the cycle (the plant waits for it in lockstep)
         frames.append(enc("ECU_DIAG", {
-            "Mode": o.mode, "FaultReason": o.fault_reason,
+            "Mode": o.mode, "FaultReason": o.fault_reason, "PeriodMismatch": 0,
             "DeadlineMisses": to.deadline(self.deadline_misses), "Cycle": to.cycle(self.tick),
             "AnswersPeriod": self.plant_period,  # what closes the plant's lockstep period
             **{name: q15(o.slip_q15[ch]) for ch, (name, q15) in enumerate(zip(DIAG_SLIPS, to.slip))},

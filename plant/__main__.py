@@ -214,6 +214,7 @@ def run(args, bus, key: bytes | None = None) -> dict:
             "reply_timeout_s": args.reply_timeout, "stale_commands_refused": node.stale_refused,
             "late_commands_applied": node.late_applied,
             "ecu_diag_heard": node.diag_frames, "ecu_fault_reason": node.fault_reason,
+            "ecu_period_mismatch": node.period_mismatch,
             "sent": {str(k): v for k, v in sent.items()},
             "rx_counts": node.rx.counts, "secoc": secoc_report(node.rx),
             **link.report("plant")}
@@ -226,9 +227,14 @@ FAULT_REASON_INPUTS = ((1, "WHEEL_SPEEDS"), (2, "LONG_ACCEL"), (4, "REFERENCE_SL
 
 
 def no_command_reason(result: dict, reference: str) -> str:
-    """One line on why no valve command arrived: no ECU heard at all, or an ECU that answers but
-    waits for an input (its ECU_DIAG's FaultReason), the two nodes' --reference disagreeing."""
+    """One line on why no valve command arrived: no ECU heard at all, an ECU of another period
+    (ECU_DIAG.PeriodMismatch), or one that answers but waits for an input (its ECU_DIAG's
+    FaultReason), the two nodes' --reference disagreeing."""
     heard = result.get("ecu_diag_heard", 0)
+    if result.get("ecu_period_mismatch"):
+        return (f"the ECU answered {heard} cycle(s) but sent no valve command: its calibrated "
+                "period is not this plant's (ECU_DIAG.PeriodMismatch): give both nodes the "
+                "same --period")
     if not heard:
         return ("the ECU never answered: no valve command and no ECU_DIAG arrived (is it on the "
                 "same bus? python-can's virtual interface is private to each process)")

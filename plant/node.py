@@ -138,6 +138,10 @@ class PlantNode:
         # BRAKE_DEMAND.PlantPeriod (VALVE_CMD.AnswersPeriod) carries k modulo its range + 1 (2^16)
         period_signal = self.codec.by_name["BRAKE_DEMAND"].get_signal_by_name("PlantPeriod")
         self.period_modulo = int(period_signal.maximum) + 1
+        # BRAKE_DEMAND.PlantPeriodUs: the ECU regulates only a plant of its own period
+        period_us = self.codec.by_name["BRAKE_DEMAND"].get_signal_by_name("PlantPeriodUs")
+        self.period_us = min(int(period_us.maximum), round(period * 1e6))
+        self.period_mismatch = 0  # ECU_DIAG.PeriodMismatch: the ECU runs another period
         # how many periods old the answered period may be: 0 in lockstep (only this period's
         # command); realtime has a reply latency and passes the receive timeout (dbc/rx.py)
         self.answer_age = answer_age
@@ -183,7 +187,8 @@ class PlantNode:
         frames += [
             enc("BRAKE_DEMAND",
                 {"BrakeDemand": sig["BRAKE_DEMAND"]["BrakeDemand"].to_raw_si(self.brake_demand),
-                 "PlantPeriod": self.k % self.period_modulo},  # the binding: VALVE_CMD.AnswersPeriod
+                 "PlantPeriod": self.k % self.period_modulo,  # the binding: VALVE_CMD.AnswersPeriod
+                 "PlantPeriodUs": self.period_us},
                 scaling=False),
         ]
         if self.k % 2 == 0:
@@ -227,6 +232,7 @@ class PlantNode:
             self.sensor_fault = self.rx.raw("ECU_DIAG", "SensorFault")
             self.diag_frames += 1
             self.fault_reason = self.rx.raw("ECU_DIAG", "FaultReason")
+            self.period_mismatch = self.rx.raw("ECU_DIAG", "PeriodMismatch")
         elif name == "ECU_REFSPEED":  # the speed only while the ECU says it is valid (NaN else)
             est = self.sig["ECU_REFSPEED"]
             self.v_est = (est["VehicleSpeedEstimate"].to_si(self.rx.raw(name, "VehicleSpeedEstimate"))

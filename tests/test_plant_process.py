@@ -65,6 +65,29 @@ def test_an_onboard_plant_and_a_table_ecu_say_so():
     assert "same bus" in no_command_reason({"ecu_diag_heard": 0}, "onboard")
 
 
+def test_nodes_of_different_periods_say_so():
+    """A 5 ms plant and an ECU calibrated for 10 ms (started by hand with different --period):
+    the ECU does not regulate (STANDBY, ECU_DIAG.PeriodMismatch), and the plant names that;
+    of the same period both regulate."""
+    from dataclasses import replace
+
+    from plant.__main__ import no_command_reason
+
+    for ecu_period, commands in ((0.010, 0), (0.005, 3)):
+        args = parse(["--reference", "table"])
+        args.period = 0.005
+        node = make_node(args, Codec(key=KEY), KEY)
+        ecu = EcuNode("fixed", replace(CAL, period=ecu_period), codec=Codec(key=KEY), key=KEY)
+        frames = node.outgoing()
+        for _ in range(3):
+            frames = node.run_period(ecu.run_period(frames))
+        assert node.valve_commands == commands and node.diag_frames == 3
+        assert node.period_mismatch == (commands == 0)
+        assert ecu.plant_period_us == (5000 if commands == 0 else None)
+    line = no_command_reason({"ecu_diag_heard": 3, "ecu_period_mismatch": 1}, "table")
+    assert "calibrated period is not this plant's" in line and "same --period" in line
+
+
 class EcuBus:
     """A bus on which a real EcuNode answers every period of the plant, and an attacker's frames
     (`forge(k, ecu_frames)`) go on the wire between the plant's WHEEL_SPEEDS and the ECU's

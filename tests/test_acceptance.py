@@ -21,14 +21,13 @@ def simulate_json(capsys, *args) -> dict:
 def paper_runs():
     from dataclasses import replace
 
-    from ecu.calibration import DEFAULT_CALIBRATION
     from plant.scenario import load_scenario
     from tools.harness.closedloop import RunConfig, run
     from tools.analysis.kpi import trace_kpis
 
     base = RunConfig(load_scenario("paper"))
     return {
-        name: trace_kpis(run(replace(base, **kw)), DEFAULT_CALIBRATION.cutoff_speed)
+        name: trace_kpis(run(replace(base, **kw)))
         for name, kw in {
             "odafnc": {},
             "limit": {"controller": "ideal", "reference": "optimizer"},

@@ -37,14 +37,12 @@ from tools.analysis.kpi import trace_kpis
 #: An odd_ratio_zero_knowledge to test the derivation with (the default is 0; 3e4 x gamma
 #: 1e11 is the odd gain of the earlier zero-knowledge ECU, 3000 x 1e12).
 ZK_ODD_RATIO = 3.0e4
-CUT = DEFAULT_CALIBRATION.cutoff_speed
 #: What `abs-sim simulate --ecu-set theta0_scale=0` runs (the derived odd_ratio).
 ZERO = apply_settings(DEFAULT_CALIBRATION, ["theta0_scale=0"])
 
 
 def kpis(scenario, cal, ecu="fixed", controller="odafnc") -> dict:
-    return trace_kpis(run(RunConfig(scenario, controller=controller, ecu=ecu, calibration=cal)),
-                      CUT)
+    return trace_kpis(run(RunConfig(scenario, controller=controller, ecu=ecu, calibration=cal)))
 
 
 def mismatched_paper(brake_factor: float, inertia_factor: float):

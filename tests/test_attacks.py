@@ -38,7 +38,7 @@ ID = {m.name: m.frame_id for m in Codec().db.messages}
 
 def attacked(spec: str, seed: int = 1, secoc: bool = True):
     trace = run(replace(PAPER, faults=(parse_fault(spec),), seed=seed, secoc=secoc))
-    return trace, trace_kpis(trace, CAL.cutoff_speed)
+    return trace, trace_kpis(trace)
 
 
 @pytest.mark.parametrize("spec", ["follow:VALVE_CMD:2", "follow:WHEEL_SPEEDS:1", "follow:BRAKE_DEMAND:3",

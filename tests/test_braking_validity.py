@@ -14,7 +14,6 @@ from pathlib import Path
 
 import pytest
 
-from ecu.calibration import DEFAULT_CALIBRATION
 from plant.scenario import load_scenario
 from tools.harness.closedloop import RunConfig, run
 from tools.analysis.kpi import trace_kpis
@@ -26,7 +25,7 @@ HELD_OUT = tuple(sorted(str(p) for p in (Path(__file__).parent / "data" / "scena
 
 def _kpis(spec: str, **kw) -> dict:
     cfg = RunConfig(load_scenario(spec), ecu="fixed", max_time=60.0, **kw)
-    return trace_kpis(run(cfg), DEFAULT_CALIBRATION.cutoff_speed)
+    return trace_kpis(run(cfg))
 
 
 def _ratio(spec: str) -> tuple[float, dict]:

@@ -280,7 +280,7 @@ class AbsContract:
         spec = self.SPEC
         cfg = RunConfig(load_scenario(abs_scenario), spec.family, "table", spec.variant or "fixed")
         trace = run(cfg)
-        k = trace_kpis(trace, CAL.cutoff_speed)
+        k = trace_kpis(trace)
         assert trace.stopped
         assert k["wheel_lock_s"] == 0.0, f"{spec.name} locks a wheel on {abs_scenario}"
 

@@ -23,7 +23,7 @@ PAPER = RunConfig(load_scenario("paper"))
 
 def faulty(*specs, seed=0, secoc=True):
     trace = run(replace(PAPER, faults=tuple(parse_fault(s) for s in specs), seed=seed, secoc=secoc))
-    return trace, trace_kpis(trace, CAL.cutoff_speed)
+    return trace, trace_kpis(trace)
 
 
 @pytest.mark.parametrize("spec, kind", [("drop:0.05", "drop"), ("burst:PLANT:2:0.1", "burst"),
@@ -230,7 +230,7 @@ def test_with_secoc_a_spoofer_without_the_key_is_rejected_and_the_stop_is_nomina
     assert trace.meta["third_node"]["accepted"][receiver] == {}
     assert counts["suspect"] == counts["repeated"] == counts["sequence"] == 0
     assert trace.meta["fallback_periods"] == 0 and trace.meta["failsafe_entries"] == 0
-    assert k["stopping_distance_m"] == trace_kpis(nominal, CAL.cutoff_speed)["stopping_distance_m"]
+    assert k["stopping_distance_m"] == trace_kpis(nominal)["stopping_distance_m"]
 
 
 def test_a_spoofed_input_of_the_ecu_mid_stop_puts_it_in_failsafe():

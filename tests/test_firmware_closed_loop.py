@@ -56,8 +56,8 @@ def fixed_and_float(paper):
 
 def test_fixed_matches_float_on_paper(fixed_and_float):
     fx, fl = fixed_and_float
-    kf = trace_kpis(fx, DEFAULT_CALIBRATION.cutoff_speed)
-    kr = trace_kpis(fl, DEFAULT_CALIBRATION.cutoff_speed)
+    kf = trace_kpis(fx)
+    kr = trace_kpis(fl)
     assert kf["stopping_distance_m"] is not None and kr["stopping_distance_m"] is not None
     rel = abs(kf["stopping_distance_m"] - kr["stopping_distance_m"]) / kr["stopping_distance_m"]
     assert rel <= 0.005, f"stopping distance {kf['stopping_distance_m']:.3f} m (fixed) vs " \
@@ -83,9 +83,9 @@ def test_timing_robustness(paper, period):
     reference, the same period)."""
     cal = replace(DEFAULT_CALIBRATION, period=period)
     trace = run(RunConfig(paper, ecu="fixed", calibration=cal, delay_periods=1))
-    k = trace_kpis(trace, cal.cutoff_speed)
+    k = trace_kpis(trace)
     bound = run(RunConfig(paper, controller="ideal-actuator", reference="optimizer", calibration=cal))
-    limit = trace_kpis(bound, cal.cutoff_speed)["stopping_distance_m"]
+    limit = trace_kpis(bound)["stopping_distance_m"]
     assert k["wheel_lock_s"] == 0.0
     for wheel, rms in k["slip_rms_error"].items():
         # the edge-timed wheel readings lag about half a period, the delay adds a whole one

@@ -16,7 +16,7 @@ from plant.road_observer import (
     parse_source,
 )
 from plant.scenario import load_scenario
-from tools.analysis.kpi import LOCK_SLIP, SETTLE_TIME, kpis, stop_index
+from tools.analysis.kpi import LOCK_SLIP, LOCK_SPEED, SETTLE_TIME, abs_engaged, kpis, stop_index
 
 # -- reference (43) -------------------------------------------------------------
 levels = st.floats(0.02, 0.6)
@@ -107,7 +107,6 @@ def test_parse_source_accepts():
 
 # -- KPIs ---------------------------------------------------------------------------
 DT = 0.01
-CUTOFF = 2.0
 
 
 def braking_run(v0=20.0, decel=8.0):
@@ -126,7 +125,7 @@ def test_stopping_distance_and_time():
     t, v, x, slip, ref, active = braking_run()
     i = stop_index(v)
     assert v[i] < 0.1 <= v[i - 1]
-    k = kpis(t, v, x, slip, ref, active, (0.0,), CUTOFF)
+    k = kpis(t, v, x, slip, ref, active, (0.0,))
     assert k["stopping_time_s"] == pytest.approx(t[i]) == pytest.approx(2.49, abs=1e-9)
     assert k["stopping_distance_m"] == pytest.approx(x[i])
     assert k["stopping_distance_m"] == pytest.approx(20.0 * 2.49 - 4.0 * 2.49**2, rel=1e-12)
@@ -139,7 +138,7 @@ def test_no_stop_gives_none():
     t = np.arange(100) * DT
     v = np.full(100, 5.0)
     k = kpis(t, v, np.cumsum(v) * DT, np.zeros((100, 2)), np.zeros((100, 2)),
-             np.ones(100, bool), (0.0,), CUTOFF)
+             np.ones(100, bool), (0.0,))
     assert k["stopping_distance_m"] is None and k["stopping_time_s"] is None
     assert stop_index(v) is None
 
@@ -159,53 +158,61 @@ def test_slip_rms_leaves_out_the_settle_windows_and_inactive_samples():
     slip[counted, 0] += 0.03
     alternating = np.where(np.arange(int(counted.sum())) % 2 == 0, 0.04, -0.04)
     slip[counted, 1] += alternating
-    k = kpis(t, v, x, slip, ref, active, starts, CUTOFF)
+    k = kpis(t, v, x, slip, ref, active, starts)
     assert k["slip_rms_error"]["front"] == pytest.approx(0.03, rel=1e-9)
     assert k["slip_rms_error"]["rear"] == pytest.approx(0.04, rel=1e-9)
     # counting the windows would change it: the exclusion is real
-    k_all = kpis(t, v, x, slip, ref, np.ones_like(active), (), CUTOFF)
+    k_all = kpis(t, v, x, slip, ref, np.ones_like(active), ())
     assert k_all["slip_rms_error"]["front"] > 0.05
 
 
 def test_slip_rms_is_none_without_active_samples():
     t, v, x, slip, ref, active = braking_run()
-    k = kpis(t, v, x, slip, ref, np.zeros_like(active), (0.0,), CUTOFF)
+    k = kpis(t, v, x, slip, ref, np.zeros_like(active), (0.0,))
     assert k["slip_rms_error"] == {"front": None, "rear": None}
 
 
-def test_wheel_lock_counts_only_above_the_cutoff():
-    t, v, x, slip, ref, active = braking_run()  # v = 20 - 8 t: 2 m/s at t = 2.25 s
+def test_wheel_lock_counts_only_above_the_lock_speed():
+    t, v, x, slip, ref, active = braking_run()  # v = 20 - 8 t: LOCK_SPEED at t = 2.153 s
     k = np.arange(len(t))  # sample k is at t = k DT; each sample counts DT
     slip[(k >= 50) & (k < 80), 0] = 1.0  # 0.30 s locked front, at speed
     slip[(k >= 100) & (k < 110), 1] = LOCK_SLIP  # 0.10 s rear exactly at the threshold
     slip[(k >= 105) & (k < 120), 0] = 0.97  # overlaps the rear: any wheel counts once
     slip[(k >= 150) & (k < 160), 1] = math.nextafter(LOCK_SLIP, 0.0)  # just below: not locked
-    slip[k >= 230] = 1.0  # 1.6 m/s and slower, below the cut-off: not counted
-    assert v[229] < CUTOFF
-    res = kpis(t, v, x, slip, ref, active, (0.0,), CUTOFF)
-    assert res["wheel_lock_s"] == pytest.approx(0.30 + 0.20, abs=1e-9)
-    # with no cut-off the slow lock counts too, up to the stop (sample 249)
+    slip[k >= 210] = 1.0  # locked to the stop: counted only while faster than LOCK_SPEED
+    above = int(np.count_nonzero((k >= 210) & (v > LOCK_SPEED)))
+    assert above == 6 and v[215] > LOCK_SPEED > v[216]
+    res = kpis(t, v, x, slip, ref, active, (0.0,))
+    assert res["wheel_lock_s"] == pytest.approx(0.30 + 0.20 + above * DT, abs=1e-9)
+
+
+def test_abs_engaged_looks_at_the_stop_only():
+    t, v, x, slip, ref, active = braking_run()
     i = stop_index(v)
-    assert i == 249
-    res = kpis(t, v, x, slip, ref, active, (0.0,), 0.0)
-    assert res["wheel_lock_s"] == pytest.approx(0.50 + (i - 230) * DT, abs=1e-9)
+    assert abs_engaged(v, active)
+    assert not abs_engaged(v, np.zeros_like(active))
+    after = np.zeros_like(active)
+    after[i + 1:] = True  # ACTIVE only after the stop: not engaged in it
+    assert not abs_engaged(v, after)
+    after[i] = True  # the stop sample itself counts
+    assert abs_engaged(v, after)
 
 
 def test_slip_overshoot_at_jumps_is_the_peak_after_each_change():
     t, v, x, slip, ref, active = braking_run()
     k = np.arange(len(t))
-    assert kpis(t, v, x, slip, ref, active, (0.0,), CUTOFF)["slip_overshoot_at_jumps"] is None
+    assert kpis(t, v, x, slip, ref, active, (0.0,))["slip_overshoot_at_jumps"] is None
     slip[:] = ref  # perfect tracking: overshoot 0
     t1 = float(t[100])
-    assert kpis(t, v, x, slip, ref, active, (0.0, t1), CUTOFF)["slip_overshoot_at_jumps"] == 0.0
+    assert kpis(t, v, x, slip, ref, active, (0.0, t1))["slip_overshoot_at_jumps"] == 0.0
     slip[k == 110, 1] += 0.2  # inside the window after the change at t1: counted
     slip[k == 90, 0] += 0.5  # before the change: not counted
     slip[k == 100 + int(round(0.3 / DT)) + 5, 0] += 0.4  # after the window: not counted
-    res = kpis(t, v, x, slip, ref, active, (0.0, t1), CUTOFF)
+    res = kpis(t, v, x, slip, ref, active, (0.0, t1))
     assert res["slip_overshoot_at_jumps"] == pytest.approx(0.2, abs=1e-12)
     inactive = active.copy()
     inactive[k == 110] = False  # the controller was not active then: not its overshoot
-    res = kpis(t, v, x, slip, ref, inactive, (0.0, t1), CUTOFF)
+    res = kpis(t, v, x, slip, ref, inactive, (0.0, t1))
     assert res["slip_overshoot_at_jumps"] == 0.0
 
 
@@ -218,9 +225,44 @@ def test_a_stop_that_never_ended_is_a_problem_not_a_result():
     v = np.full_like(t, 16.0)  # still at 16 m/s when the run ended
     x = np.cumsum(v) * 0.005
     slip = np.zeros((t.size, 2))
-    k = kpis(t, v, x, slip, slip, np.ones(t.size), [0.0], 1.0)
+    k = kpis(t, v, x, slip, slip, np.ones(t.size), [0.0])
     assert k["stopping_distance_m"] is None
-    assert any("did not stop" in p for p in health(k, has_ecu=False, failsafe=0))
-    k_stop = kpis(t, np.linspace(16.0, 0.0, t.size), x, slip, slip, np.ones(t.size), [0.0], 1.0)
+    assert any("did not stop" in p for p in health(k, has_ecu=False))
+    k_stop = kpis(t, np.linspace(16.0, 0.0, t.size), x, slip, slip, np.ones(t.size), [0.0])
     assert k_stop["stopping_distance_m"] is not None
-    assert health(k_stop, has_ecu=False, failsafe=0) == []
+    assert health(k_stop, has_ecu=False) == []
+
+
+def test_the_calibration_checks_and_their_limits():
+    """A stop beyond LONG_STOP_RATIO x plain braking, or a speed estimate off by more than
+    SPEED_ERROR_LIMIT, is a problem of an ABS run; at the limits it is not; a run that is not
+    an ABS (abs_engaged None: no-abs, a bound) is not checked."""
+    from tools.analysis.report import LONG_STOP_RATIO, SPEED_ERROR_LIMIT, health
+
+    base = {"stopping_distance_m": 100.0, "wheel_lock_s": 0.0, "failsafe_entries": 0,
+            "ecu_answered": True}
+    plain = 100.0 / LONG_STOP_RATIO
+    assert health(base, True, abs_engaged=True, plain_braking_m=plain) == []
+    (line,) = health({**base, "stopping_distance_m": 100.1}, True, abs_engaged=True,
+                     settings=("gamma=0",), plain_braking_m=plain)
+    assert "x plain braking" in line and "(--ecu-set gamma=0)" in line
+    assert health({**base, "vehicle_speed_error_rms": SPEED_ERROR_LIMIT}, True, abs_engaged=True) == []
+    (line,) = health({**base, "vehicle_speed_error_rms": 0.25}, True, abs_engaged=True)
+    assert "off the truth by 0.25 RMS" in line and "the default calibration" in line
+    assert health({**base, "vehicle_speed_error_rms": 0.25, "stopping_distance_m": 1e3}, True,
+                  abs_engaged=None, plain_braking_m=plain) == []
+
+
+def test_a_lock_without_the_abs_engaged_is_a_problem_once():
+    """Lock above LOCK_SPEED with the ECU never ACTIVE: one line; not when the ABS engaged, not
+    for a controller that is no ABS, and not again beside a FAILSAFE that explains it."""
+    from tools.analysis.report import health
+
+    k = {"stopping_distance_m": 113.6, "wheel_lock_s": 9.075, "failsafe_entries": 0,
+         "ecu_answered": True}
+    (line,) = health(k, True, abs_engaged=False)
+    assert "a wheel locked for 9.07 s above 10 km/h and the ABS never engaged" in line
+    assert health(k, True, abs_engaged=True) == []
+    assert health(k, True, abs_engaged=None) == []
+    (line,) = health({**k, "failsafe_entries": 1}, True, abs_engaged=False)
+    assert "went FAILSAFE 1 time(s)" in line

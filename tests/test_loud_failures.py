@@ -10,6 +10,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
+
 from plant.scenario import load_scenario
 from tools.cli import _report, main
 from tools.harness.closedloop import RunConfig, run
@@ -81,3 +83,122 @@ def test_a_grade_braked_from_t_0_is_warned_about(tmp_path, capsys):
                      "--json"]) == 0
         err = capsys.readouterr().err
         assert ("a road grade of -5 % braked from t = 0 (no cruise_s)" in err) is warned, err
+
+
+# --- KPIs that a calibration cannot hide ----------------------------------------------------
+SHORT_SCENARIO = str(ROOT / "tests" / "data" / "short.toml")
+
+
+def _warnings(err: str) -> list[str]:
+    return [line for line in err.splitlines() if line.startswith("abs-sim: warning: ")]
+
+
+def test_a_cut_off_above_every_speed_reports_the_lock_and_warns(capsys):
+    """cutoff_speed=50 keeps the ABS off for the whole stop: the lock is measured against the
+    fixed 10 km/h, not the ECU's cut-off, so it shows (plain braking's 9 s on `paper`), and one
+    line says the ABS never engaged; exit 1."""
+    assert main(["simulate", "--ecu-set", "cutoff_speed=50", "--json"]) == 1
+    out, err = capsys.readouterr()
+    k = json.loads(out)
+    assert 8.5 < k["wheel_lock_s"] < 9.5, k
+    assert 113.0 < k["stopping_distance_m"] < 114.5  # the no-abs stop
+    (line,) = _warnings(err)
+    assert "a wheel locked for 9.0" in line and "the ABS never engaged" in line, err
+    assert "--ecu-set cutoff_speed=50" in line, err
+    # the same calibration in the table: the lock row shows it too
+    assert main(["simulate", "--ecu-set", "cutoff_speed=50"]) == 1
+    assert re.search(r"^wheel lock above 10 km/h\s+9\.0\d\d s$", capsys.readouterr().out, re.M)
+
+
+def test_a_wrong_wheel_radius_exits_1_naming_the_cause(capsys):
+    """wheel_radius=1 (the car's is about 0.3 m): the stop is 4.7 x plain braking and the speed
+    estimate is off by 3 (relative RMS); each says so, naming the setting; exit 1."""
+    assert main(["simulate", "--ecu-set", "wheel_radius=1", "--json"]) == 1
+    out, err = capsys.readouterr()
+    k = json.loads(out)
+    assert k["stopping_distance_m"] > 4 * 113.6 and k["vehicle_speed_error_rms"] > 3.0
+    lines = _warnings(err)
+    assert len(lines) == 2, err
+    assert "x plain braking of the same scenario (113.6 m, --controller no-abs" in lines[0]
+    assert "vehicle speed estimate is off the truth by 3.04 RMS" in lines[1]
+    assert all("(--ecu-set wheel_radius=1)" in line for line in lines), err
+
+
+def test_a_fault_run_is_not_failed_by_the_calibration_check(capsys):
+    """With --fault the same warnings are given, marked, and the exit status is 0."""
+    assert main(["simulate", "--scenario", SHORT_SCENARIO, "--ecu-set", "wheel_radius=1",
+                 "--fault", "drop:0.001", "--json"]) == 0
+    lines = _warnings(capsys.readouterr().err)
+    assert any("brakes worse than no ABS (a fault was injected)" in line for line in lines), lines
+    assert any("does not fit the car, so every slip the ECU computes is off (a fault was "
+               "injected)" in line for line in lines), lines
+
+
+def test_the_default_calibration_runs_no_plain_braking_comparison(capsys, monkeypatch):
+    """Without --ecu-set no no-abs run is made (the test suite checks the default)."""
+    import tools.cli.common as common
+
+    def refuse(cfg):
+        raise AssertionError("plain braking run without --ecu-set")
+
+    monkeypatch.setattr(common, "plain_braking_m", refuse)
+    assert main(["simulate", "--scenario", SHORT_SCENARIO, "--json"]) == 0
+    assert _warnings(capsys.readouterr().err) == []
+
+
+def _failsafe_trace(episodes: list[tuple[int, int]], ecu_count: int):
+    """A short run's trace with the ECU's mode rewritten by hand: FAILSAFE (2) over each
+    (first, last) sample range, ACTIVE (1) elsewhere, and the ECU's own count `ecu_count`."""
+    cfg = RunConfig(load_scenario(SHORT_SCENARIO), ecu="fixed", reference="table")
+    trace = run(cfg)
+    mode = np.ones_like(trace.mode)
+    for first, last in episodes:
+        mode[first:last + 1] = 2
+    trace.mode = mode
+    trace.meta["failsafe_entries"] = ecu_count
+    return trace, cfg
+
+
+def test_the_table_json_and_warning_give_one_failsafe_count(capsys):
+    """The plant's trace is the source: two entries seen, one counted by the ECU (ECU_DIAG
+    timed out inside a FAILSAFE under load) give 2 in the table, the JSON and the warning."""
+    trace, cfg = _failsafe_trace([(100, 120), (150, 200)], ecu_count=1)
+    assert _report(trace, cfg, argparse.Namespace(json=False, plot=None), intended=False) == 1
+    out, err = capsys.readouterr()
+    assert re.search(r"^FAILSAFE entries\s+2$", out, re.M), out
+    assert "FAILSAFE after the stop" not in out
+    assert "the ECU went FAILSAFE 2 time(s) during the stop" in err
+    assert _report(trace, cfg, _args(), intended=False) == 1
+    k = json.loads(capsys.readouterr().out)
+    assert k["failsafe_entries"] == 2 and "failsafe_after_stop" not in k
+
+
+def test_entries_only_the_ecu_counted_are_given_apart(capsys):
+    """The ECU counted one entry more than the plant saw (realtime: its inputs time out after
+    the plant's last period): the stop's count everywhere, the other one apart and named."""
+    trace, cfg = _failsafe_trace([(100, 120)], ecu_count=2)
+    assert _report(trace, cfg, argparse.Namespace(json=False, plot=None), intended=False) == 1
+    out, err = capsys.readouterr()
+    assert re.search(r"^FAILSAFE entries\s+1$", out, re.M), out
+    assert re.search(r"^FAILSAFE after the stop \(ECU's count\)\s+1$", out, re.M), out
+    assert "the ECU went FAILSAFE 1 time(s) during the stop" in err
+    _report(trace, cfg, _args(), intended=False)
+    k = json.loads(capsys.readouterr().out)
+    assert (k["failsafe_entries"], k["failsafe_after_stop"]) == (1, 1)
+
+
+def test_secoc_failures_read_the_same_number_everywhere(capsys):
+    """A spoofing third node: the table's SecOC row, the warning and the receiver's count in
+    the fault summary give one number."""
+    assert main(["simulate", "--scenario", SHORT_SCENARIO, "--fault", "spoof:VALVE_CMD"]) == 0
+    out, err = capsys.readouterr()
+    row = re.search(r"^SecOC failures plant VALVE_CMD\s+(\d+) authentication, (\d+) freshness$",
+                    out, re.M)
+    assert row, out
+    auth, fresh = int(row[1]), int(row[2])
+    assert auth + fresh > 0
+    assert (f"plant: VALVE_CMD failed SecOC {auth + fresh} times ({auth} authentication, "
+            f"{fresh} freshness;") in err, err
+    receiver = re.search(r"^plant receiver: (.*)$", out, re.M)[1]
+    counts = dict(p.split(" ") for p in receiver.split(", "))
+    assert int(counts.get("auth", 0)) == auth and int(counts.get("freshness", 0)) == fresh, receiver

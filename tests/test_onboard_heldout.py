@@ -34,8 +34,8 @@ def onboard_against_the_bound(scenario) -> dict:
     FAILSAFE within BOUND_RATIO x the bound; its KPIs."""
     onboard = run(RunConfig(scenario, reference="onboard", ecu="fixed"))
     bound = run(RunConfig(scenario, controller="ideal-actuator", reference="optimizer"))
-    k = trace_kpis(onboard, DEFAULT_CALIBRATION.cutoff_speed)
-    kb = trace_kpis(bound, DEFAULT_CALIBRATION.cutoff_speed)
+    k = trace_kpis(onboard)
+    kb = trace_kpis(bound)
     assert onboard.stopped and k["wheel_lock_s"] == 0.0, k
     assert onboard.meta.get("failsafe_entries") == 0
     ratio = k["stopping_distance_m"] / kb["stopping_distance_m"]

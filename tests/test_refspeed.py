@@ -332,13 +332,12 @@ HELDOUT_CASES = [
 
 
 def _kpis(scenario, **kw) -> dict:
-    from ecu.calibration import DEFAULT_CALIBRATION
     from tools.analysis.kpi import trace_kpis
 
     if isinstance(scenario, str):
         scenario = load_scenario(scenario)
     trace = run(RunConfig(scenario, **kw))
-    return trace_kpis(trace, DEFAULT_CALIBRATION.cutoff_speed)
+    return trace_kpis(trace)
 
 
 @pytest.mark.parametrize("name", ["jump-dry-ice", "jump-dry-ice-early", "snow-ice"])

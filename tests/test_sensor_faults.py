@@ -16,7 +16,7 @@ FAILSAFE = 2
 
 def faulted(short_toml, spec):
     trace = run(RunConfig(load_scenario(short_toml), ecu="fixed", faults=(parse_fault(spec),)))
-    return trace, trace_kpis(trace, CAL.cutoff_speed)
+    return trace, trace_kpis(trace)
 
 
 @pytest.mark.parametrize("spec", ["wheel-dead:front:2", "wheel-noise:rear:5", "wheel-dropout:front:5",
@@ -59,7 +59,7 @@ def test_a_stuck_accelerometer_is_found_and_abs_stays_on(short_toml):
 def test_the_nominal_runs_raise_no_sensor_fault(short_toml):
     trace = run(RunConfig(load_scenario(short_toml), ecu="fixed"))
     assert np.nanmax(trace.sensor_fault) == 0
-    k = trace_kpis(trace, CAL.cutoff_speed)
+    k = trace_kpis(trace)
     assert 0.0 < k["vehicle_speed_error_rms"] <= 0.02
 
 

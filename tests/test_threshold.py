@@ -252,7 +252,7 @@ def test_paper_no_wheel_lock_above_the_cutoff(paper_threshold):
     from tools.analysis.kpi import trace_kpis
 
     trace, _ = paper_threshold
-    k = trace_kpis(trace, CAL.cutoff_speed)
+    k = trace_kpis(trace)
     assert k["stopping_distance_m"] is not None
     assert k["wheel_lock_s"] == 0.0
 

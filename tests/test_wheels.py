@@ -92,7 +92,7 @@ def test_kpis_and_trace_are_keyed_by_any_cars_wheels():
     t = np.arange(n) * 0.005
     v = np.array([20.0, 15.0, 10.0, 5.0, 0.0])
     slip = np.tile([0.1, 0.2, 0.3, 0.4], (n, 1))
-    k = kpis(t, v, v, slip, np.full((n, 4), 0.1), np.ones(n, bool), (0.5,), 1.0, wheels.FULL)
+    k = kpis(t, v, v, slip, np.full((n, 4), 0.1), np.ones(n, bool), (0.5,), wheels.FULL)
     assert list(k["slip_rms_error"]) == list(wheels.FULL)
     assert k["slip_rms_error"]["RR"] == pytest.approx(0.3)
     z = np.zeros((n, 4))

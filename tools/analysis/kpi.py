@@ -8,6 +8,11 @@ from plant.model import STOP_SPEED
 
 #: A wheel counts as locked at this slip or above.
 LOCK_SLIP = 0.95
+#: Wheel lock counts while the vehicle is faster than this, m/s: a physical threshold, not
+#: the ECU's calibrated cut-off, so that no calibration can hide a lock from the KPI (a
+#: cut-off of 50 m/s would count none). 10 km/h: the default calibration's cut-off frozen,
+#: so the KPIs of the default calibration do not change (docs/ASSUMPTIONS.md, KPIs).
+LOCK_SPEED = 10.0 / 3.6
 #: Samples this long after each reference step are left out of the slip RMS, s.
 SETTLE_TIME = 0.3
 
@@ -18,7 +23,7 @@ def stop_index(v: np.ndarray) -> int | None:
     return int(idx[0]) if idx.size else None
 
 
-def kpis(t, v, x, slip, reference, active, segment_starts, cutoff_speed,
+def kpis(t, v, x, slip, reference, active, segment_starts,
          wheels: tuple[str, ...] = HALF) -> dict:
     """The KPI dictionary of a run; per-wheel arrays (n, wheels), per-wheel KPIs keyed by
     the wheels' names (dbc/wheels.py).
@@ -26,7 +31,8 @@ def kpis(t, v, x, slip, reference, active, segment_starts, cutoff_speed,
     stopping_distance_m / stopping_time_s: at the first sample below 0.1 m/s;
     slip_rms_error: RMS of slip - reference while the controller is active,
     leaving out SETTLE_TIME after each reference step (the segment starts);
-    wheel_lock_s: total time any wheel has slip >= 0.95 above the cut-off speed;
+    wheel_lock_s: total time any wheel has slip >= LOCK_SLIP while the vehicle is
+    faster than LOCK_SPEED (whatever the ECU's calibrated cut-off);
     slip_overshoot_at_jumps: the largest slip - reference of any wheel within
     SETTLE_TIME after a surface change (the segment starts after the first)
     while the controller is active, or None without a change in the stop.
@@ -41,7 +47,7 @@ def kpis(t, v, x, slip, reference, active, segment_starts, cutoff_speed,
     for k, name in enumerate(wheels):
         err = slip[keep, k] - reference[keep, k]
         rms[name] = float(np.sqrt(np.mean(err**2))) if err.size else None
-    locked = (slip >= LOCK_SLIP).any(axis=1) & (v > cutoff_speed)
+    locked = (slip >= LOCK_SLIP).any(axis=1) & (v > LOCK_SPEED)
     overshoot = None
     for t0 in segment_starts[1:]:
         window = active.astype(bool) & (t >= t0) & (t < t0 + SETTLE_TIME) & (t <= t[end])
@@ -59,7 +65,7 @@ def kpis(t, v, x, slip, reference, active, segment_starts, cutoff_speed,
 
 def speed_error_rms(v, v_est, active) -> float | None:
     """RMS of (v_est - v) / v over the periods the ECU is ACTIVE and has sent an estimate
-    (issue 12: the reference-speed estimator's error); None without such a period."""
+    (the reference-speed estimator's error); None without such a period."""
     v = np.asarray(v, dtype=float)
     v_est = np.asarray(v_est, dtype=float)
     keep = np.asarray(active, dtype=bool) & np.isfinite(v_est) & (v > STOP_SPEED)
@@ -69,12 +75,18 @@ def speed_error_rms(v, v_est, active) -> float | None:
     return float(np.sqrt(np.mean(rel**2)))
 
 
-def trace_kpis(trace, cutoff_speed: float) -> dict:
+def abs_engaged(v, active) -> bool:
+    """Whether the ECU was ACTIVE at any sample up to the stop (the end without one)."""
+    i = stop_index(np.asarray(v))
+    return bool(np.asarray(active, dtype=bool)[: None if i is None else i + 1].any())
+
+
+def trace_kpis(trace) -> dict:
     """KPIs of a closedloop.Trace, with the run's identification keys; with the ECU's speed
     estimate in the trace also vehicle_speed_error_rms (speed_error_rms)."""
     active = trace.mode == 1
     result = kpis(trace.t, trace.v, trace.x, trace.slip, trace.reference, active,
-                  trace.segment_starts, cutoff_speed, trace.wheels)
+                  trace.segment_starts, trace.wheels)
     v_est = getattr(trace, "v_est", None)
     if v_est is not None and np.isfinite(v_est).any():
         result["vehicle_speed_error_rms"] = speed_error_rms(trace.v, v_est, active)

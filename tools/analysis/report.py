@@ -3,11 +3,14 @@ health counts, the health check, the KPI and fault summaries as text, JSON witho
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 
 from dbc.rx import secoc_attacks, wrong_key
-from tools.analysis.kpi import trace_kpis
+from ecu.calibration import DEFAULT_CALIBRATION
+from tools.analysis.kpi import LOCK_SPEED, trace_kpis
+from tools.harness.closedloop import run
 from tools.analysis.tables import render, table
 
 
@@ -31,14 +34,14 @@ def kpi_rows(k: dict) -> list[tuple[str, str]]:
         ("stopping distance", fmt(k["stopping_distance_m"], " m")),
         ("stopping time", fmt(k["stopping_time_s"], " s")),
         *((f"slip RMS error {w}", fmt(e)) for w, e in rms.items()),
-        ("wheel lock above cut-off", fmt(k["wheel_lock_s"], " s")),
+        (f"wheel lock above {3.6 * LOCK_SPEED:g} km/h", fmt(k["wheel_lock_s"], " s")),
         ("FAILSAFE entries", fmt(k.get("failsafe_entries"))),
         ("valve fallback", fmt(k.get("plant_fallback_periods"), " periods")),
         ("missed ECU cycles", fmt(k.get("missed_cycles"))),
         ("stale commands refused", fmt(k.get("stale_commands_refused"))),
     ]
-    if k.get("failsafe_after_stop"):  # realtime: the ECU's inputs timed out after the plant's end
-        rows.append(("FAILSAFE after the stop", fmt(k["failsafe_after_stop"])))
+    if k.get("failsafe_after_stop"):  # counted by the ECU, not in the stop the plant saw
+        rows.append(("FAILSAFE after the stop (ECU's count)", fmt(k["failsafe_after_stop"])))
     if k.get("late_commands_applied"):  # realtime: one period of actuation delay each
         rows.append(("late commands applied", fmt(k["late_commands_applied"], " periods")))
     for node, by_message in (k.get("secoc_failures") or {}).items():
@@ -88,12 +91,49 @@ def failsafe_in_stop(trace) -> int:
     return int(fs[0]) + int(np.count_nonzero(fs[1:] & ~fs[:-1])) if fs.size else 0
 
 
-def health(k: dict, has_ecu: bool, failsafe: int, secoc_nodes: dict | None = None) -> list[str]:
+#: A calibration whose stop is longer than this times plain braking's (no-abs, the same
+#: scenario) brakes worse than no ABS at all: the default calibration stops within 0.74 to
+#: 1.0004 x plain braking on every built-in scenario, so 1.2 leaves a margin for the
+#: scenarios where the ABS gains little (ice to dry) and still flags a broken calibration.
+LONG_STOP_RATIO = 1.2
+#: vehicle_speed_error_rms (relative) above this means the ECU's vehicle speed estimate does
+#: not describe the car: the default calibration stays below 0.04 on every built-in
+#: scenario and controller, and a 20 % speed error moves every slip the ECU computes by
+#: about that much (a wheel radius 3 x the car's gives 3.0).
+SPEED_ERROR_LIMIT = 0.2
+
+
+def calibration_problems(k: dict, settings: tuple = (), plain_braking_m: float | None = None
+                         ) -> list[str]:
+    """What says the calibration does not fit the car: the stop much longer than plain braking
+    (`plain_braking_m`, when compared) or the ECU's speed estimate far off the truth; each a
+    line naming the cause. `settings`: the --ecu-set specifications, named in the lines."""
+    what = f"the calibration (--ecu-set {' '.join(settings)})" if settings else "the default calibration"
+    problems = []
+    d = k.get("stopping_distance_m")
+    if plain_braking_m and d is not None and d > LONG_STOP_RATIO * plain_braking_m:
+        problems.append(f"the stop took {d:.1f} m, {d / plain_braking_m:.2f} x plain braking of the "
+                        f"same scenario ({plain_braking_m:.1f} m, --controller no-abs; more than "
+                        f"{LONG_STOP_RATIO:g} x): {what} brakes worse than no ABS")
+    err = k.get("vehicle_speed_error_rms")
+    if err is not None and err > SPEED_ERROR_LIMIT:
+        problems.append(f"the ECU's vehicle speed estimate is off the truth by {err:.2f} RMS "
+                        f"(relative; more than {SPEED_ERROR_LIMIT:g}): {what} does not fit the car, "
+                        "so every slip the ECU computes is off")
+    return problems
+
+
+def health(k: dict, has_ecu: bool, secoc_nodes: dict | None = None,
+           abs_engaged: bool | None = None, settings: tuple = (),
+           plain_braking_m: float | None = None) -> list[str]:
     """What went wrong in a run that looks like a result: each a line for the user.
 
+    The counts are the KPI dictionary's (run_kpis), so the lines and the table agree.
     `secoc_nodes`: {node: its SecOC report (dbc/rx.py secoc_report) or None}; a node that
     accepted nothing while frames failed their MAC (a wrong key) is the one line, since
-    everything else that went wrong follows from it."""
+    everything else that went wrong follows from it. `abs_engaged`: for an ABS controller,
+    whether the ECU was ever ACTIVE in the stop (kpi.abs_engaged), and only then the
+    calibration_problems of `settings` and `plain_braking_m`; None for the others."""
     keys = [f"{node}: {line}" for node, rep in (secoc_nodes or {}).items()
             if (line := wrong_key(rep))]
     if keys:
@@ -102,12 +142,22 @@ def health(k: dict, has_ecu: bool, failsafe: int, secoc_nodes: dict | None = Non
     if "stopping_distance_m" in k and k["stopping_distance_m"] is None:
         problems.append("the vehicle did not stop before the run ended (never below 0.1 m/s): "
                         "no stopping distance")
-    if has_ecu and k.get("ecu_answered") is False:
+    answered = not (has_ecu and k.get("ecu_answered") is False)
+    if not answered:
         problems.append("the ECU never answered: no valve command reached the plant "
                         "(the stop is plain braking)")
+    failsafe = k.get("failsafe_entries") if has_ecu else 0
     if failsafe:
         problems.append(f"the ECU went FAILSAFE {failsafe} time(s) during the stop: plain braking "
                         "from each entry until the brake is released")
+    if abs_engaged is False and answered and not failsafe and k.get("wheel_lock_s"):
+        problems.append(f"a wheel locked for {k['wheel_lock_s']:.2f} s above {3.6 * LOCK_SPEED:g} "
+                        "km/h and the ABS never engaged (the ECU's mode never ACTIVE during the "
+                        "stop): the stop is plain braking" + (
+                            f"; the calibration (--ecu-set {' '.join(settings)}) keeps the ABS off"
+                            if settings else ""))
+    if abs_engaged is not None:
+        problems += calibration_problems(k, settings, plain_braking_m)
     if k.get("missed_cycles"):
         problems.append(f"{k['missed_cycles']} lockstep ECU cycle(s) missed: the plant went on "
                         "without the ECU's reply (valves de-energised when no valid command)")
@@ -122,18 +172,30 @@ def health(k: dict, has_ecu: bool, failsafe: int, secoc_nodes: dict | None = Non
     return problems
 
 
+def plain_braking_m(cfg) -> float | None:
+    """The stopping distance of plain braking of cfg's scenario: the no-abs controller with the
+    default calibration and no faults, run in process; None if it does not stop."""
+    plain = replace(cfg, controller="no-abs", reference="table", calibration=DEFAULT_CALIBRATION,
+                    faults=())
+    return trace_kpis(run(plain))["stopping_distance_m"]
+
+
 def run_kpis(trace, cfg, has_ecu: bool) -> dict:
     """The KPI dictionary of one run (the JSON of simulate and run): tools.analysis.kpi's KPIs, the
-    ECU's FAILSAFE entries, the plant's fallback periods, missed cycles and what faults did."""
-    k = trace_kpis(trace, cfg.calibration.cutoff_speed)
-    k["failsafe_entries"] = trace.meta.get("failsafe_entries") if has_ecu else 0  # the ECU's count
+    FAILSAFE entries of the stop (the plant's trace; failsafe_after_stop: those only the ECU
+    counted), the plant's fallback periods, missed cycles and what faults did."""
+    k = trace_kpis(trace)
+    k["failsafe_entries"] = failsafe_in_stop(trace) if has_ecu else 0  # as the plant saw ECU_DIAG
+    counted = trace.meta.get("failsafe_entries") if has_ecu else None  # the ECU's own count
+    if counted is not None and counted > k["failsafe_entries"]:
+        # realtime: the ECU's clock runs on after the plant's last period and its inputs time
+        # out; in memory: every ECU_DIAG of an entry lost. Given apart, never added to the stop's
+        k["failsafe_after_stop"] = counted - k["failsafe_entries"]
     k["plant_fallback_periods"] = trace.meta.get("fallback_periods", 0)
     k["missed_cycles"] = trace.meta.get("missed_cycles", 0)
     k["stale_commands_refused"] = trace.meta.get("stale_commands_refused", 0)
     if "late_commands_applied" in trace.meta:  # realtime only: a reply answered an earlier period
         k["late_commands_applied"] = trace.meta["late_commands_applied"]
-    if "failsafe_after_stop" in trace.meta:  # realtime only: the ECU's inputs after the plant's end
-        k["failsafe_after_stop"] = trace.meta["failsafe_after_stop"]
     if has_ecu:
         k["ecu_answered"] = trace.meta.get("valve_commands_accepted", 1) > 0
         k["secoc"] = trace.meta.get("secoc", True)  # False: --no-secoc, frames not authenticated

@@ -13,7 +13,8 @@ from ecu.calibration import DEFAULT_CALIBRATION
 from ecu.settings import apply_settings
 from plant.road_observer import parse_source
 from plant.scenario import ScenarioError, load_scenario
-from tools.analysis.report import failsafe_in_stop, fault_summary, health, kpi_table, run_kpis
+from tools.analysis.kpi import abs_engaged
+from tools.analysis.report import fault_summary, health, kpi_table, plain_braking_m, run_kpis
 from tools.harness.closedloop import BOUNDS, ECUS, controller_names, declares, run
 from tools.harness.faults import FaultError, parse_fault
 
@@ -143,13 +144,19 @@ def plot_dir(path: str | None, option: str = "--plot") -> None:
 def report_run(trace, cfg, args, intended: bool = False) -> int:
     """KPIs (table or JSON) and, with --plot, the paper-style figures of one run.
 
-    The exit status: 1 if the run went wrong in a way the KPIs do not show (the
-    ECU never answered, FAILSAFE latched, lockstep replies missed) and no fault
-    was asked for (`intended`); the problems are printed as warnings either way."""
+    The exit status: 1 if the run went wrong (the ECU never answered, FAILSAFE
+    latched, lockstep replies missed, a wheel locked with the ABS never engaged,
+    a calibration that does not fit the car) and no fault was asked for
+    (`intended`); the problems are printed as warnings either way. Plain braking
+    is run for comparison only with --ecu-set: the default calibration is
+    checked by the test suite, and the extra run would slow every other one."""
     has_ecu = cfg.controller not in BOUNDS
+    is_abs = declares(cfg.controller, "is_abs")
     k = run_kpis(trace, cfg, has_ecu)
-    problems = health(k, has_ecu, failsafe_in_stop(trace) if has_ecu else 0,
-                      trace.meta.get("secoc_nodes"))
+    settings = tuple(getattr(args, "ecu_set", None) or ()) if is_abs else ()
+    problems = health(k, has_ecu, trace.meta.get("secoc_nodes"),
+                      abs_engaged(trace.v, trace.mode == 1) if is_abs else None,
+                      settings, plain_braking_m(cfg) if settings else None)
     if args.plot:
         from tools.analysis import plots  # matplotlib.pyplot on first use: 0.35 s of every start
 

@@ -7,7 +7,6 @@ import os
 import stat
 import sys
 
-from tools.analysis.report import failsafe_in_stop
 from tools.cli.common import (UsageError, add_json, add_plot, add_run_options, calibration, faults,
                               plot_dir, report_run, run_reference, scenario,
                               warn_grade_without_drive)
@@ -120,16 +119,7 @@ def _do_run(args) -> int:
     ecu_report = result.get("ecu", {})  # theta as the ECU process reported it (ecu/__main__.py)
     trace.meta.update(theta_meta(cfg.calibration, ecu_report.get("theta_initial"),
                                  ecu_report.get("theta_final")))
-    trace.meta.update(fault_meta(result))  # FAILSAFE entries, fallback and missed cycles
-    if args.mode == "realtime" and trace.meta.get("failsafe_entries"):
-        # the ECU's clock runs on after the plant's last period, and its inputs then time out:
-        # a FAILSAFE after the stop. The JSON counts the stop's entries (as the warning and the
-        # exit status do) and gives the later ones apart
-
-        during = failsafe_in_stop(trace)
-        if trace.meta["failsafe_entries"] > during:
-            trace.meta["failsafe_after_stop"] = trace.meta["failsafe_entries"] - during
-            trace.meta["failsafe_entries"] = during
+    trace.meta.update(fault_meta(result))  # the ECU's FAILSAFE count, fallback, missed cycles
     attach_onboard(trace, ecu_report.get("onboard_reference"))  # --reference onboard
     if bus:  # what the faults did, as simulate reports it
         trace.meta["faults"] = [str(f) for f in parsed]

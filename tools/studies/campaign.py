@@ -16,7 +16,6 @@ from pathlib import Path
 
 import numpy as np
 
-from ecu.calibration import DEFAULT_CALIBRATION
 from plant.scenario import load_scenario
 from tools.analysis.kpi import trace_kpis
 from tools.analysis.tables import render, table
@@ -70,7 +69,7 @@ def _split(entry: str) -> tuple[str, int, bool, bool]:
 def _result_row(label: str, trace) -> dict:
     """A row from a finished run's trace and its fault meta (in memory or from the processes)."""
     meta = trace.meta
-    k = trace_kpis(trace, DEFAULT_CALIBRATION.cutoff_speed)
+    k = trace_kpis(trace)
     rejected = {f"{node}_{r}": n for node in ("ecu", "plant")
                 for r, n in (meta.get(f"{node}_rejected_frames") or {}).items() if n}
     codes = np.asarray(trace.sensor_fault, dtype=float)

@@ -64,7 +64,6 @@ def scenario_report(scenario: Scenario, base: RunConfig | None = None, extra=())
     more --controller names (any registered one) run beside them, as "NAME/table"."""
     base = base or RunConfig(scenario)
     base = replace(base, scenario=scenario)
-    cut = base.calibration.cutoff_speed
 
     def go(**kw) -> Trace:
         return run(replace(base, **kw))
@@ -102,7 +101,7 @@ def scenario_report(scenario: Scenario, base: RunConfig | None = None, extra=())
         "gap": gap,
         "gap_to_limit_m": d["odafnc/table"] - limit,
         "gap_to_actuator_bound_m": d["odafnc/table"] - bound,
-        "runs": {name: trace_kpis(tr, cut) for name, tr in runs.items() if name != "hybrid"},
+        "runs": {name: trace_kpis(tr) for name, tr in runs.items() if name != "hybrid"},
         "traces": runs,
     }
 
@@ -248,7 +247,7 @@ def ablation_rows(scenario: Scenario | None = None, ecu: str = "fixed",
         for name, overrides in ecus:
             cal = replace(base, **overrides)
             tr = run(RunConfig(sc, ecu=ecu, calibration=cal))
-            k = trace_kpis(tr, cal.cutoff_speed)
+            k = trace_kpis(tr)
             norms = getattr(tr, "theta_norm", None)
             th = None
             if norms is not None and np.isfinite(norms).any():
@@ -300,7 +299,7 @@ def onboard_rows(scenarios, ecu: str = "fixed", cal=None) -> list[dict]:
             cfg = RunConfig(sc, controller=controller, reference=reference, ecu=ecu,
                             **({"calibration": cal} if cal is not None else {}))
             tr = run(cfg)
-            k = trace_kpis(tr, cfg.calibration.cutoff_speed)
+            k = trace_kpis(tr)
             row[label + "_m"] = k["stopping_distance_m"]
             row[label + "_lock_s"] = k["wheel_lock_s"]
             if reference == "onboard":

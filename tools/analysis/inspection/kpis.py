@@ -13,7 +13,6 @@ import math
 import numpy as np
 
 from dbc import scaling
-from ecu.calibration import DEFAULT_CALIBRATION
 from ecu.firmware.mode import ACTIVE, STANDBY
 from plant.model import SLIP_SPEED_FLOOR, STOP_SPEED
 from plant.params import BAR, DEFAULT_PARAMS
@@ -22,7 +21,7 @@ from plant.scenario import BUILTIN_NAMES, load_scenario
 from plant.surfaces import SURFACES
 from tools.analysis.inspection.columns import WHEELS, wheel_columns
 from tools.analysis.inspection.periods import ffill, with_stop
-from tools.analysis.kpi import kpis, speed_error_rms
+from tools.analysis.kpi import LOCK_SPEED, abs_engaged, kpis, speed_error_rms
 
 #: Reference sources tried when the scenario is known (a fixed reference is recognised directly).
 REFERENCE_SOURCES = ("table", "optimizer")
@@ -67,16 +66,21 @@ def kpis_of(p: dict, axis: dict, meta: dict, warnings: list, has_ecu: bool):
         mode = np.full_like(mode, ACTIVE)
     starts = _segment_starts(q, axis, scenario)
     active = mode == ACTIVE
-    k = kpis(t, v, x, slip, reference, active, starts, DEFAULT_CALIBRATION.cutoff_speed, WHEELS)
+    k = kpis(t, v, x, slip, reference, active, starts, WHEELS)
     if meta["reference"] == "onboard":  # the ECU's own y_m is not on the bus: nothing to compare
         k["slip_rms_error"] = dict.fromkeys(WHEELS)
         k["slip_overshoot_at_jumps"] = None
         warnings.append("no REFERENCE_SLIP in the log while the ODAFNC regulated: the ECU used "
                         "its own estimate (--reference onboard), which is not on the bus, so "
                         "no slip RMS error or overshoot")
+    if has_ecu and k["wheel_lock_s"] and not abs_engaged(v, active):
+        # the log cannot tell a no-abs run from an ECU calibrated never to engage
+        warnings.append(f"a wheel locked for {k['wheel_lock_s']:.2f} s above {3.6 * LOCK_SPEED:g} "
+                        "km/h and the ABS never engaged (ECU_DIAG.Mode never ACTIVE during the "
+                        "stop): plain braking, from --controller no-abs or a calibration that "
+                        "keeps the ABS off (e.g. --ecu-set cutoff_speed above the speeds of the stop)")
     v_est = q.get("v_est")
-    if v_est is not None and np.isfinite(v_est).any():  # issue 12: the ECU's ECU_REFSPEED
-
+    if v_est is not None and np.isfinite(v_est).any():  # the ECU's ECU_REFSPEED
         k["vehicle_speed_error_rms"] = speed_error_rms(v, v_est, active)
     if k["stopping_distance_m"] is None:
         warnings.append("the vehicle does not stop in the log: no stopping distance/time")

@@ -17,6 +17,7 @@ from plant.road_observer import (
 )
 from plant.scenario import load_scenario
 from tools.analysis.kpi import LOCK_SLIP, LOCK_SPEED, SETTLE_TIME, abs_engaged, kpis, stop_index
+from tools.analysis.report import LONG_STOP_RATIO, SPEED_ERROR_LIMIT, health
 
 # -- reference (43) -------------------------------------------------------------
 levels = st.floats(0.02, 0.6)
@@ -219,8 +220,6 @@ def test_slip_overshoot_at_jumps_is_the_peak_after_each_change():
 def test_a_stop_that_never_ended_is_a_problem_not_a_result():
     """A run in which the vehicle never got below 0.1 m/s has no stopping distance, and
     the health check says so (a warning; exit 1 unless a fault was asked for)."""
-    from tools.analysis.report import health
-
     t = np.arange(0.0, 2.0, 0.005)
     v = np.full_like(t, 16.0)  # still at 16 m/s when the run ended
     x = np.cumsum(v) * 0.005
@@ -237,8 +236,6 @@ def test_the_calibration_checks_and_their_limits():
     """A stop beyond LONG_STOP_RATIO x plain braking, or a speed estimate off by more than
     SPEED_ERROR_LIMIT, is a problem of an ABS run; at the limits it is not; a run that is not
     an ABS (abs_engaged None: no-abs, a bound) is not checked."""
-    from tools.analysis.report import LONG_STOP_RATIO, SPEED_ERROR_LIMIT, health
-
     base = {"stopping_distance_m": 100.0, "wheel_lock_s": 0.0, "failsafe_entries": 0,
             "ecu_answered": True}
     plain = 100.0 / LONG_STOP_RATIO
@@ -256,8 +253,6 @@ def test_the_calibration_checks_and_their_limits():
 def test_a_lock_without_the_abs_engaged_is_a_problem_once():
     """Lock above LOCK_SPEED with the ECU never ACTIVE: one line; not when the ABS engaged, not
     for a controller that is no ABS, and not again beside a FAILSAFE that explains it."""
-    from tools.analysis.report import health
-
     k = {"stopping_distance_m": 113.6, "wheel_lock_s": 9.075, "failsafe_entries": 0,
          "ecu_answered": True}
     (line,) = health(k, True, abs_engaged=False)

@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from plant.scenario import load_scenario
-from tools.cli import _report, main
+from tools.cli import _report, common, main
 from tools.harness.closedloop import RunConfig, run
 from tools.harness.faults import parse_fault
 
@@ -107,7 +107,7 @@ def test_a_cut_off_above_every_speed_reports_the_lock_and_warns(capsys):
     assert "--ecu-set cutoff_speed=50" in line, err
     # the same calibration in the table: the lock row shows it too
     assert main(["simulate", "--ecu-set", "cutoff_speed=50"]) == 1
-    assert re.search(r"^wheel lock above 10 km/h\s+9\.0\d\d s$", capsys.readouterr().out, re.M)
+    assert re.search(r"^wheel lock above cut-off\s+9\.0\d\d s$", capsys.readouterr().out, re.M)
 
 
 def test_a_wrong_wheel_radius_exits_1_naming_the_cause(capsys):
@@ -136,8 +136,6 @@ def test_a_fault_run_is_not_failed_by_the_calibration_check(capsys):
 
 def test_the_default_calibration_runs_no_plain_braking_comparison(capsys, monkeypatch):
     """Without --ecu-set no no-abs run is made (the test suite checks the default)."""
-    import tools.cli.common as common
-
     def refuse(cfg):
         raise AssertionError("plain braking run without --ecu-set")
 

@@ -235,6 +235,26 @@ def test_ecu_set_changes_the_run(lockstep_runs):
     assert lockstep_runs["ecu-set", "run"][0].json() != lockstep_runs["fixed", "run"][0].json()
 
 
+def test_a_calibration_that_keeps_the_abs_off_fails_the_run(tmp_path, short_toml):
+    """run --ecu-set cutoff_speed=50 on processes: the lock shows (against the fixed 10 km/h,
+    not the ECU's cut-off), one warning says the ABS never engaged, exit 1; inspect of its log
+    reports the same lock and warns too."""
+    log = tmp_path / "co.log"
+    done = cli(["run", "--scenario", short_toml, "--ecu-set", "cutoff_speed=50", "--json",
+                "--log", str(log)], tmp_path)
+    assert done.rc == 1 and "Traceback" not in done.err, done.err
+    assert done.left == []
+    k = json.loads(done.out)
+    assert k["wheel_lock_s"] > 1.0, k
+    (line,) = [w for w in done.err.splitlines() if w.startswith("abs-sim: warning: ")]
+    assert "the ABS never engaged" in line and "--ecu-set cutoff_speed=50" in line, done.err
+    inspected = cli(["inspect", str(log), "--json"], tmp_path)
+    assert inspected.rc == 0, inspected.err
+    report = json.loads(inspected.out)
+    assert abs(report["wheel_lock_s"] - k["wheel_lock_s"]) <= 0.01, (report["wheel_lock_s"], k)
+    assert any("the ABS never engaged" in w for w in report["warnings"]), report["warnings"]
+
+
 def _frames(path: Path) -> list[can.Message]:
     with can.LogReader(str(path)) as reader:
         return list(reader)

@@ -10,8 +10,8 @@ import numpy as np
 from dbc.rx import secoc_attacks, wrong_key
 from ecu.calibration import DEFAULT_CALIBRATION
 from tools.analysis.kpi import LOCK_SPEED, trace_kpis
-from tools.harness.closedloop import run
 from tools.analysis.tables import render, table
+from tools.harness.closedloop import run
 
 
 def fmt(value, unit="") -> str:
@@ -99,7 +99,7 @@ LONG_STOP_RATIO = 1.2
 #: vehicle_speed_error_rms (relative) above this means the ECU's vehicle speed estimate does
 #: not describe the car: the default calibration stays below 0.04 on every built-in
 #: scenario and controller, and a 20 % speed error moves every slip the ECU computes by
-#: about that much (a wheel radius 3 x the car's gives 3.0).
+#: about that much (--ecu-set wheel_radius=1, 3.3 x the car's 0.3 m, gives 3.04).
 SPEED_ERROR_LIMIT = 0.2
 
 

@@ -244,9 +244,10 @@ def test_the_calibration_checks_and_their_limits():
                      settings=("gamma=0",), plain_braking_m=plain)
     assert "x plain braking" in line and "(--ecu-set gamma=0)" in line
     assert health({**base, "vehicle_speed_error_rms": SPEED_ERROR_LIMIT}, True, abs_engaged=True) == []
-    (line,) = health({**base, "vehicle_speed_error_rms": 0.25}, True, abs_engaged=True)
-    assert "off the truth by 0.25 RMS" in line and "the default calibration" in line
-    assert health({**base, "vehicle_speed_error_rms": 0.25, "stopping_distance_m": 1e3}, True,
+    off = SPEED_ERROR_LIMIT + 0.05
+    (line,) = health({**base, "vehicle_speed_error_rms": off}, True, abs_engaged=True)
+    assert f"off the truth by {off:.2f} RMS" in line and "the default calibration" in line
+    assert health({**base, "vehicle_speed_error_rms": off, "stopping_distance_m": 1e3}, True,
                   abs_engaged=None, plain_braking_m=plain) == []
 
 

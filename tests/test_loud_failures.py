@@ -144,9 +144,10 @@ def test_the_default_calibration_runs_no_plain_braking_comparison(capsys, monkey
     assert _warnings(capsys.readouterr().err) == []
 
 
-def _failsafe_trace(episodes: list[tuple[int, int]], ecu_count: int):
+def _failsafe_trace(episodes: list[tuple[int, int]], ecu_count: int, realtime: bool = False):
     """A short run's trace with the ECU's mode rewritten by hand: FAILSAFE (2) over each
-    (first, last) sample range, ACTIVE (1) elsewhere, and the ECU's own count `ecu_count`."""
+    (first, last) sample range, ACTIVE (1) elsewhere, the ECU's own count `ecu_count`, and
+    as `abs-sim run --mode realtime` marks it when `realtime`."""
     cfg = RunConfig(load_scenario(SHORT_SCENARIO), ecu="fixed", reference="table")
     trace = run(cfg)
     mode = np.ones_like(trace.mode)
@@ -154,27 +155,29 @@ def _failsafe_trace(episodes: list[tuple[int, int]], ecu_count: int):
         mode[first:last + 1] = 2
     trace.mode = mode
     trace.meta["failsafe_entries"] = ecu_count
+    trace.meta["ecu_clock_runs_on"] = realtime
     return trace, cfg
 
 
 def test_the_table_json_and_warning_give_one_failsafe_count(capsys):
     """The plant's trace is the source: two entries seen, one counted by the ECU (ECU_DIAG
     timed out inside a FAILSAFE under load) give 2 in the table, the JSON and the warning."""
-    trace, cfg = _failsafe_trace([(100, 120), (150, 200)], ecu_count=1)
-    assert _report(trace, cfg, argparse.Namespace(json=False, plot=None), intended=False) == 1
-    out, err = capsys.readouterr()
-    assert re.search(r"^FAILSAFE entries\s+2$", out, re.M), out
-    assert "FAILSAFE after the stop" not in out
-    assert "the ECU went FAILSAFE 2 time(s) during the stop" in err
-    assert _report(trace, cfg, _args(), intended=False) == 1
-    k = json.loads(capsys.readouterr().out)
-    assert k["failsafe_entries"] == 2 and "failsafe_after_stop" not in k
+    for realtime in (False, True):
+        trace, cfg = _failsafe_trace([(100, 120), (150, 200)], ecu_count=1, realtime=realtime)
+        assert _report(trace, cfg, argparse.Namespace(json=False, plot=None), intended=False) == 1
+        out, err = capsys.readouterr()
+        assert re.search(r"^FAILSAFE entries\s+2$", out, re.M), out
+        assert "FAILSAFE after the stop" not in out
+        assert "the ECU went FAILSAFE 2 time(s) during the stop" in err
+        assert _report(trace, cfg, _args(), intended=False) == 1
+        k = json.loads(capsys.readouterr().out)
+        assert k["failsafe_entries"] == 2 and "failsafe_after_stop" not in k
 
 
-def test_entries_only_the_ecu_counted_are_given_apart(capsys):
-    """The ECU counted one entry more than the plant saw (realtime: its inputs time out after
+def test_realtime_entries_after_the_stop_are_given_apart(capsys):
+    """Realtime: the ECU counted one entry more than the plant saw (its inputs time out after
     the plant's last period): the stop's count everywhere, the other one apart and named."""
-    trace, cfg = _failsafe_trace([(100, 120)], ecu_count=2)
+    trace, cfg = _failsafe_trace([(100, 120)], ecu_count=2, realtime=True)
     assert _report(trace, cfg, argparse.Namespace(json=False, plot=None), intended=False) == 1
     out, err = capsys.readouterr()
     assert re.search(r"^FAILSAFE entries\s+1$", out, re.M), out
@@ -183,6 +186,17 @@ def test_entries_only_the_ecu_counted_are_given_apart(capsys):
     _report(trace, cfg, _args(), intended=False)
     k = json.loads(capsys.readouterr().out)
     assert (k["failsafe_entries"], k["failsafe_after_stop"]) == (1, 1)
+
+
+def test_an_entry_the_plant_never_saw_counts_in_lockstep(capsys):
+    """In memory and in lockstep the ECU stops with the plant: an entry it counted whose every
+    ECU_DIAG was lost (a flood starving them) is the stop's, in the table and the warning."""
+    trace, cfg = _failsafe_trace([], ecu_count=1)
+    assert _report(trace, cfg, argparse.Namespace(json=False, plot=None), intended=False) == 1
+    out, err = capsys.readouterr()
+    assert re.search(r"^FAILSAFE entries\s+1$", out, re.M), out
+    assert "FAILSAFE after the stop" not in out
+    assert "the ECU went FAILSAFE 1 time(s) during the stop" in err
 
 
 def test_secoc_failures_read_the_same_number_everywhere(capsys):

@@ -120,6 +120,8 @@ def _do_run(args) -> int:
     trace.meta.update(theta_meta(cfg.calibration, ecu_report.get("theta_initial"),
                                  ecu_report.get("theta_final")))
     trace.meta.update(fault_meta(result))  # the ECU's FAILSAFE count, fallback, missed cycles
+    # realtime: the ECU's clock runs on after the plant's last period (report.run_kpis)
+    trace.meta["ecu_clock_runs_on"] = args.mode == "realtime"
     attach_onboard(trace, ecu_report.get("onboard_reference"))  # --reference onboard
     if bus:  # what the faults did, as simulate reports it
         trace.meta["faults"] = [str(f) for f in parsed]

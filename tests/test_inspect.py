@@ -221,7 +221,7 @@ def _hand_log(path: Path) -> None:
         ref = plant.encode("REFERENCE_SLIP", {"RefSlipFront": 0.2, "RefSlipRear": 0.2})
         if k != LOST_PERIOD and k not in GAP:  # encoded (counter advances), lost on the bus
             send(*ref)
-        demand = plant.encode("BRAKE_DEMAND", {"BrakeDemand": 1.0, "PlantPeriod": k})
+        demand = plant.encode("BRAKE_DEMAND", {"BrakeDemand": 1.0, "PlantPeriod": k, "PlantPeriodUs": 5000})
         send(*demand)
         if k == REPEAT_PERIOD:
             send(*demand, extra=0.0001)

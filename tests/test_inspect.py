@@ -221,7 +221,8 @@ def _hand_log(path: Path) -> None:
         ref = plant.encode("REFERENCE_SLIP", {"RefSlipFront": 0.2, "RefSlipRear": 0.2})
         if k != LOST_PERIOD and k not in GAP:  # encoded (counter advances), lost on the bus
             send(*ref)
-        demand = plant.encode("BRAKE_DEMAND", {"BrakeDemand": 1.0, "PlantPeriod": k, "PlantPeriodUs": 5000})
+        demand = plant.encode("BRAKE_DEMAND", {"BrakeDemand": 1.0, "PlantPeriod": k,
+                                               "PlantPeriodUs": 5000})
         send(*demand)
         if k == REPEAT_PERIOD:
             send(*demand, extra=0.0001)
@@ -244,8 +245,8 @@ def _hand_log(path: Path) -> None:
             data = bytes([data[0] ^ 0x55]) + data[1:]
         send(fid, data)
         send(*ecu.encode("ECU_DIAG", {"Mode": 1, "FaultReason": 0, "DeadlineMisses": 0,
-                                      "Cycle": k, "AnswersPeriod": k, "SlipFront": 0.2,
-                                      "SlipRear": 0.2, "SensorFault": 0}))
+                                      "Cycle": k, "AnswersPeriod": k, "PeriodMismatch": 0,
+                                      "SlipFront": 0.2, "SlipRear": 0.2, "SensorFault": 0}))
         if k == 15:
             send(0x7FF, b"\x01\x02")
     writer.stop()

@@ -215,6 +215,7 @@ def run(args, bus, key: bytes | None = None) -> dict:
             "late_commands_applied": node.late_applied,
             "ecu_diag_heard": node.diag_frames, "ecu_fault_reason": node.fault_reason,
             "ecu_period_mismatch": node.period_mismatch,
+            "segment_starts": list(node.segment_starts()),
             "sent": {str(k): v for k, v in sent.items()},
             "rx_counts": node.rx.counts, "secoc": secoc_report(node.rx),
             **link.report("plant")}

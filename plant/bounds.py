@@ -32,8 +32,8 @@ class Bound(Protocol):
     lock_below: float  # m/s: below it the wheels lock (the ECU's cut-off), -1: never
     tracking_from: list | None  # per wheel, the time it began tracking y_m (s); None: n/a
 
-    def inputs(self, out, y_m: float, brake_demand: float) -> PlantInputs:
-        """The plant's inputs for this period from its outputs `out` and the reference y_m."""
+    def inputs(self, out, y_m: tuple[float, ...], brake_demand: float) -> PlantInputs:
+        """The plant's inputs for this period from its outputs `out` and y_m per wheel."""
 
     def mode(self, v: float) -> int:
         """The mode recorded for this period while braking: 1 regulating, 0 not."""
@@ -48,14 +48,15 @@ class TrackOnReach:
         self.lock_below = lock_below
         self.tracking_from: list[float | None] = [None] * channels
 
-    def apply(self, inputs: PlantInputs, out, y_m: float) -> PlantInputs:
-        """`inputs` with the reached wheels' slip prescribed (unchanged if none has)."""
+    def apply(self, inputs: PlantInputs, out, y_m: tuple[float, ...]) -> PlantInputs:
+        """`inputs` with the reached wheels' slip prescribed (unchanged if none has); y_m per
+        wheel."""
         above = out.v >= self.lock_below
         for i in range(len(self.tracking_from)):
-            if self.tracking_from[i] is None and above and out.slip[i] >= y_m:
+            if self.tracking_from[i] is None and above and out.slip[i] >= y_m[i]:
                 self.tracking_from[i] = out.t
-        lam = y_m if above else 1.0
-        prescribed = tuple(None if t is None else lam for t in self.tracking_from)
+        prescribed = tuple(None if t is None else (y if above else 1.0)
+                           for t, y in zip(self.tracking_from, y_m))
         if all(p is None for p in prescribed):
             return inputs
         return PlantInputs(inputs.duty_build, inputs.duty_dump, inputs.brake_demand,
@@ -71,11 +72,12 @@ class Ideal:
         self.lock_below = lock_below
         self.channels = channels
 
-    def inputs(self, out, y_m: float, brake_demand: float) -> PlantInputs:
+    def inputs(self, out, y_m: tuple[float, ...], brake_demand: float) -> PlantInputs:
         """Valves closed (unused) and the prescribed slip: y_m, or locked below the cut-off."""
-        lam = y_m if out.v >= self.lock_below else 1.0
+        above = out.v >= self.lock_below
         n = self.channels
-        return PlantInputs((0.0,) * n, (0.0,) * n, brake_demand, prescribed_slip=(lam,) * n)
+        return PlantInputs((0.0,) * n, (0.0,) * n, brake_demand,
+                           prescribed_slip=tuple(y if above else 1.0 for y in y_m))
 
     def mode(self, v: float) -> int:
         """Regulating above the cut-off."""
@@ -96,7 +98,7 @@ class IdealActuator:
         """Per wheel, the time it began tracking y_m (s), None before."""
         return self.track.tracking_from
 
-    def inputs(self, out, y_m: float, brake_demand: float) -> PlantInputs:
+    def inputs(self, out, y_m: tuple[float, ...], brake_demand: float) -> PlantInputs:
         """Full build on the wheels that have not reached y_m, y_m on those that have."""
         n = self.channels
         return self.track.apply(PlantInputs((1.0,) * n, (0.0,) * n, brake_demand), out, y_m)

@@ -97,7 +97,10 @@ class Plant:
                                         params.supply_pressure - params.reservoir_pressure)
         self._kb, self._kd = params.build_gain, params.dump_gain
         self._delays = params.build_valve_delay, params.dump_valve_delay
-        self._free_rhs: dict = {}  # surface -> _rhs(surface) for free wheels
+        self._free_rhs: dict = {}  # surfaces per wheel -> _rhs(surfaces) for free wheels
+        # each wheel's contact point relative to the car's x (the front axle): the rear
+        # wheel reads the road a wheelbase behind (plant/road.py, a road laid out in space)
+        self.contact_offsets = (0.0, -params.wheelbase)
         # (this period's command, the earlier ones) -> the period's intervals (_intervals)
         self._schedules: dict = {}
         self._phases: dict = {}  # one wheel's (command, earlier ones) -> its phases
@@ -109,13 +112,19 @@ class Plant:
         return PlantState(0.0, 0.0, v0, (w,) * n, (self.params.reservoir_pressure,) * n)
 
     # -- forces -----------------------------------------------------------
-    def forces(self, t: float, v: float, slips: tuple[float, ...]):
-        """Eq. (2)-(4) and (8)-(9) at time t: (normal forces, longitudinal forces) per wheel,
-        N, and the acceleration (10), m/s^2."""
-        return self._forces(self.road.surface_at(t), v, slips)
+    def contacts(self, x: float) -> tuple[float, ...]:
+        """Each wheel's contact point on the road (m) with the car (its front axle) at x."""
+        return tuple(x + offset for offset in self.contact_offsets)
 
-    def _forces(self, surf, v: float, slips: tuple[float, ...]):
-        phi_f, phi_r = (force_ratio(s, surf.mu0, surf.png, v, surf.locked_ratio) for s in slips)
+    def forces(self, t: float, v: float, slips: tuple[float, ...], x: float = 0.0):
+        """Eq. (2)-(4) and (8)-(9) at time t with the car at x: (normal forces, longitudinal
+        forces) per wheel, N, and the acceleration (10), m/s^2."""
+        return self._forces(self.road.surfaces_under(t, self.contacts(x)), v, slips)
+
+    def _forces(self, surfs, v: float, slips: tuple[float, ...]):
+        """(normal forces, longitudinal forces, acceleration) with surfs[i] under wheel i."""
+        phi_f, phi_r = (force_ratio(s, surf.mu0, surf.png, v, surf.locked_ratio)
+                        for s, surf in zip(slips, surfs))
         # (8) with F_i = N_i phi_i solved for N_f (the tyre ratio does not depend on N)
         cg = self._cg
         n_f = self._half_weight * (self._b_r + cg * phi_r) / (
@@ -126,8 +135,9 @@ class Plant:
         accel = self._accel_per_force * (f_f + f_r) - self._grade_accel  # (10), and the grade
         return (n_f, n_r), (f_f, f_r), accel
 
-    def wheel_rhs(self, surf, fixed=None):
-        """rhs(v, omega, pressure) -> (dv/dt, dw/dt per wheel) of (10) and (15) on one surface,
+    def wheel_rhs(self, surfs, fixed=None):
+        """rhs(v, omega, pressure) -> (dv/dt, dw/dt per wheel) of (10) and (15), surfs[i] under
+        wheel i,
         written once over the wheels: the generic right-hand side any vehicle's wheels share
         (the car's own part is `_forces`). A wheel with a prescribed slip (`fixed`, as
         PlantInputs.prescribed_slip) has that slip and dw/dt = 0."""
@@ -138,7 +148,7 @@ class Plant:
         def rhs(v, omega, pressure):
             v_slip = v if v > floor else floor  # slip_of
             slips = tuple(1.0 - r * w / v_slip if s is None else s for w, s in zip(omega, fixed))
-            _, long_force, accel = forces(surf, v, slips)
+            _, long_force, accel = forces(surfs, v, slips)
             # (15): I dw/dt = F_x R - K_b max(P - P_release, 0) (docs/ASSUMPTIONS.md)
             return (0.0 if v <= 0.0 else accel,
                     tuple(0.0 if s is not None else (f * r - brake_torque(p)) / inertia
@@ -146,7 +156,7 @@ class Plant:
 
         return rhs
 
-    def _rhs(self, surf, fixed=None):
+    def _rhs(self, surfs, fixed=None):
         """rhs(v, w_f, w_r, p_f, p_r) -> (dv/dt, dw_f/dt, dw_r/dt): `wheel_rhs` specialised to
         the half car's two wheels, a wheel with a fixed slip (`fixed`) held.
 
@@ -154,7 +164,7 @@ class Plant:
         inlined, operation for operation the same floats (the hot path of the plant: about
         47 calls a period); what does not change within a surface is bound once here."""
         if fixed is None:
-            rhs = self._free_rhs.get(surf)
+            rhs = self._free_rhs.get(surfs)
             if rhs is not None:
                 return rhs
             fix_f, fix_r = self._free
@@ -162,9 +172,12 @@ class Plant:
             fix_f, fix_r = fixed
         free_f, free_r = fix_f is None, fix_r is None
         r, floor = self._radius, SLIP_SPEED_FLOOR
-        mu0, lr = surf.mu0, surf.locked_ratio
-        neg_png = -surf.png  # -png * v * s / 100.0 evaluates (-png) first
-        paper_mu, one_minus_lr = lr == 0.0, 1.0 - lr
+        surf_f, surf_r = surfs
+        mu0_f, lr_f, mu0_r, lr_r = surf_f.mu0, surf_f.locked_ratio, surf_r.mu0, surf_r.locked_ratio
+        # -png * v * s / 100.0 evaluates (-png) first
+        neg_png_f, neg_png_r = -surf_f.png, -surf_r.png
+        paper_f, one_minus_lr_f = lr_f == 0.0, 1.0 - lr_f
+        paper_r, one_minus_lr_r = lr_r == 0.0, 1.0 - lr_r
         cs, cs4 = STIFFNESS_PER_LOAD, 4.0 * STIFFNESS_PER_LOAD  # 4.0 * C * s is (4.0 * C) * s
         cg, hw, b_r, wb = self._cg, self._half_weight, self._b_r, self._wheelbase
         apf, grade = self._accel_per_force, self._grade_accel
@@ -174,7 +187,6 @@ class Plant:
             v_slip = v if v > floor else floor  # slip_of
             lam_f = 1.0 - r * w_f / v_slip if free_f else fix_f
             lam_r = 1.0 - r * w_r / v_slip if free_r else fix_r
-            npv = neg_png * v
             # force_ratio(lam_f, ...): s = min(abs(slip), 1.0)
             s = -lam_f if lam_f < 0 else lam_f
             if s > 1.0:
@@ -182,8 +194,8 @@ class Plant:
             if s == 0.0:
                 phi_f = 0.0
             else:
-                decay = exp(npv * s / 100.0)
-                mu = mu0 * decay if paper_mu else mu0 * (lr + one_minus_lr * decay)
+                decay = exp(neg_png_f * v * s / 100.0)
+                mu = mu0_f * decay if paper_f else mu0_f * (lr_f + one_minus_lr_f * decay)
                 if s < 1.0:
                     linear = cs * s / (1.0 - s)
                     if linear < 0.5 * mu:
@@ -199,8 +211,8 @@ class Plant:
             if s == 0.0:
                 phi_r = 0.0
             else:
-                decay = exp(npv * s / 100.0)
-                mu = mu0 * decay if paper_mu else mu0 * (lr + one_minus_lr * decay)
+                decay = exp(neg_png_r * v * s / 100.0)
+                mu = mu0_r * decay if paper_r else mu0_r * (lr_r + one_minus_lr_r * decay)
                 if s < 1.0:
                     linear = cs * s / (1.0 - s)
                     if linear < 0.5 * mu:
@@ -228,7 +240,7 @@ class Plant:
             return accel, dw_f, dw_r
 
         if fixed is None:
-            self._free_rhs[surf] = rhs
+            self._free_rhs[surfs] = rhs
         return rhs
 
     def _substep_limit(self, v: float) -> float:
@@ -251,15 +263,21 @@ class Plant:
             fixed = None
 
         t0 = state.t
-        intervals = self._intervals(history, t0)
         x, v = state.x, state.v
+        road = self.road
+        offsets = self.contact_offsets
+        changes = road.changes(t0, T, self.contacts(x), v)
+        intervals = self._intervals(history, changes)
+        x0, v0 = x, v  # where each wheel is at an instant of the period: x0 + v0 tau
         omega, pressure = state.omega, state.pressure
         held = self._free if fixed is None else tuple(s is not None for s in fixed)
         res, kb, kd = self._res, self._kb, self._kd
-        surface_at = self.road.surface_at
+        surfaces_under = road.surfaces_under
         pair = self.specialised and len(self.wheels) == 2
         for span, mid, phases in intervals:
-            surf = surface_at(t0 + mid)  # one surface per interval
+            # one surface per wheel and interval: the one under its contact point at mid
+            at_mid = x0 + v0 * mid
+            surfs = surfaces_under(t0 + mid, tuple(at_mid + o for o in offsets))
             n_sub = max(1, math.ceil(span / self._substep_limit(v) - 1e-9))
             h = span / n_sub
             half_h = 0.5 * h
@@ -275,9 +293,9 @@ class Plant:
                                           bool(hold) or phase == hydraulics.HOLD)
                   for phase, p, hold in zip(phases, pressure, held)]
             if pair:
-                x, v, omega = _rk4_pair(self._rhs(surf, fixed), h, x, v, omega, pressure, at)
+                x, v, omega = _rk4_pair(self._rhs(surfs, fixed), h, x, v, omega, pressure, at)
             else:
-                x, v, omega = _rk4(self.wheel_rhs(surf, fixed), h, x, v, omega, pressure, at)
+                x, v, omega = _rk4(self.wheel_rhs(surfs, fixed), h, x, v, omega, pressure, at)
             pressure = tuple(p_next for _, _, p_next in at)
         if fixed is not None:
             r = self._radius
@@ -285,15 +303,15 @@ class Plant:
         new = PlantState(t0 + T, x, v, tuple(omega), tuple(pressure), commands)
         return new, self.outputs(new)
 
-    def _intervals(self, history, t0: float) -> tuple:
+    def _intervals(self, history, changes: set) -> tuple:
         """The period's intervals (span, midpoint, phase per wheel), from t0 on: the valve
         phases with the solenoids' dead times (plant.hydraulics.delayed_phases: the first
         `delay` of the period still follows the earlier periods' commands) of every wheel
-        and the road-surface changes split the period. `history`: this period's command,
+        and the road-surface changes (`changes`: instants into the period at which a wheel's
+        surface changes, plant/road.py) split the period. `history`: this period's command,
         then the earlier ones. Without a surface change within the period the intervals
         depend on the commands only and are kept (the same few recur)."""
         T = self.period
-        changes = {start - t0 for start in self.road.starts if t0 < start < t0 + T}
         key = None if changes else history
         if key is not None:
             try:
@@ -325,19 +343,21 @@ class Plant:
     def _step_prescribed(self, state: PlantState, slip: tuple[float, ...], commands=None):
         """The `ideal` baseline: wheels follow the prescribed slip exactly; RK4 on (x, v).
 
-        The period is split at road-surface changes, one surface per interval."""
+        The period is split at road-surface changes, one surface per wheel and interval."""
         T = self.period
         t0 = state.t
-        cuts = sorted({start - t0 for start in self.road.starts if t0 < start < t0 + T} | {T})
         x, v = state.x, state.v
+        x0, v0 = x, v
+        cuts = sorted(self.road.changes(t0, T, self.contacts(x), v) | {T})
         t_prev = 0.0
         slip = tuple(slip)
         for t_cut in cuts:
             span = t_cut - t_prev
-            surf = self.road.surface_at(t0 + 0.5 * (t_prev + t_cut))
+            mid = 0.5 * (t_prev + t_cut)
+            surfs = self.road.surfaces_under(t0 + mid, self.contacts(x0 + v0 * mid))
 
             def acc(vv):
-                return self._forces(surf, vv, slip)[2] if vv > 0.0 else 0.0
+                return self._forces(surfs, vv, slip)[2] if vv > 0.0 else 0.0
 
             n_sub = max(1, math.ceil(span / self.max_substep - 1e-9))
             h = span / n_sub
@@ -371,9 +391,11 @@ class Plant:
         """Derived signals for a state."""
         r = self.params.wheel_radius
         lam = tuple(slip_of(s.v, w, r) for w in s.omega)
-        normal, long_force, accel = self.forces(s.t, s.v, lam)
+        contacts = self.contacts(s.x)
+        normal, long_force, accel = self._forces(self.road.surfaces_under(s.t, contacts), s.v, lam)
+        # the surface (segment or patch) under the front wheel: the first to meet a change
         return PlantOutputs(s.t, s.x, s.v, accel, s.omega, s.pressure, lam, normal, long_force,
-                            self.road.index_at(s.t))
+                            self.road.indices_under(s.t, contacts)[0])
 
 
 def _rk4(rhs, h: float, x: float, v: float, omega, pressure, at):

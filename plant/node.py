@@ -127,7 +127,9 @@ class PlantNode:
         self.diag_frames = 0
         self.fault_reason = 0
         self.k = 0
-        self.y_m = 0.0
+        self.y_m: tuple[float, ...] = (0.0,) * n  # the reference slip per wheel
+        # the instants (s) the front wheel met a new patch of a road in space (segment_starts)
+        self.surface_changes: list[float] = []
         self.demand = 1.0  # full braking from t = 0 (the paper's scenario)
         self.brake_demand = 0.0 if self.cruising else self.demand
         self.rows: list[tuple] = []
@@ -159,6 +161,7 @@ class PlantNode:
             for msg, entries in WHEEL_SIGNALS.items()}
         self.mode = 0
         self.stopped = False
+        self._last_indices = None  # the patch under each wheel last period (a road in space)
         self._diag_id = self.codec.by_name["ECU_DIAG"].frame_id
         self._answers_index = self.rx.by_name["ECU_DIAG"].index["AnswersPeriod"]
 
@@ -180,7 +183,7 @@ class PlantNode:
         """The frames of period k, WHEEL_SPEEDS last."""
         o = self.out
         enc = self.codec.encode
-        self.y_m = self.reference.update(o.t, o.v)
+        self.y_m = self._reference(o)
         sig = self.sig
         frames = [] if self.reference.kind == "onboard" else [  # onboard: no road observer
             enc("REFERENCE_SLIP", self._wheel_raw("REFERENCE_SLIP"), scaling=False)]
@@ -212,9 +215,28 @@ class PlantNode:
         frames.append(enc("WHEEL_SPEEDS", self._wheel_raw("WHEEL_SPEEDS"), scaling=False))
         return frames
 
+    def _reference(self, o) -> tuple[float, ...]:
+        """y_m per wheel this period: one for all on a time schedule; on a road laid out in
+        space each wheel's own, from the patch under it (changes recorded as they come)."""
+        road = self.plant.road
+        if not road.spatial:
+            return (self.reference.update(o.t, o.v),) * len(self.wheels)
+        indices = road.indices_under(o.t, self.plant.contacts(o.x))
+        if self._last_indices is not None and indices[0] != self._last_indices[0]:
+            self.surface_changes.append(o.t)  # the front wheel, the first to meet a patch
+        self._last_indices = indices
+        return self.reference.update_each(o.t, o.v, indices)
+
+    def segment_starts(self) -> tuple[float, ...]:
+        """When the surface changed: the schedule's starts on a time road; on a road in space
+        the periods the front wheel (the first to meet it) was first seen on a new patch (0
+        first; the rear's change follows a wheelbase later)."""
+        road = self.plant.road
+        return road.starts if not road.spatial else (0.0, *self.surface_changes)
+
     def _wheel_raw(self, message: str) -> dict:
         """The raw values of a message's per-wheel signals (WHEEL_SIGNALS) this period."""
-        sources = {"y_m": (self.y_m,) * len(self.wheels), "sensors": self.sensors.omega}
+        sources = {"y_m": self.y_m, "sensors": self.sensors.omega}
         o = self.out
         return {name: to_raw(sources[src][i] if src in sources else getattr(o, src)[i])
                 for name, to_raw, src, i in self._wheel_signals[message]}
@@ -319,7 +341,7 @@ class PlantNode:
             mode = 0 if cruising else self.bound.mode(o.v)
         else:  # the ECU's mode as its ECU_DIAG said; none (0) once that has timed out
             mode = self.mode if self.rx.valid("ECU_DIAG", o.t) else 0
-        self.rows.append((o.t, o.v, o.x, *o.omega, *o.slip, *(self.y_m,) * len(self.wheels),
+        self.rows.append((o.t, o.v, o.x, *o.omega, *o.slip, *self.y_m,
                           *self.u,
                           *o.pressure, *inputs.duty_build, mode, o.surface_index,
                           *inputs.duty_dump, *self.theta_norm, *self.observer_error,

@@ -16,6 +16,11 @@ c3 - A and c3 + A, c3 the midpoint.  We set c1 = 1, choose beta (the
 transition rate) and so c2 = beta / A per transition; the midpoint of each
 transition lies TRANSITION_DELAY after the surface change (a causal
 observer needs time to see the new surface).
+
+On a road laid out in space (plant/road.py SpatialRoad) each wheel meets a
+patch at its own time, so `update_each` gives one y_m per wheel: the same
+rules, with each wheel's own patch and the period it was first seen there as
+its change time.
 """
 from __future__ import annotations
 
@@ -82,6 +87,8 @@ class ReferenceSlip:
         self.kind, self.fixed = parse_source(source)
         self._levels: list[float] = []  # table level of each segment reached so far
         self._index = -1
+        # a road in space: per wheel [(patch, time first seen there, table level), ...]
+        self._wheels: list[list[tuple[int, float, float]]] | None = None
 
     def _table_level(self, surface: Surface, speed: float) -> float:
         if surface.optimal_slip is not None:
@@ -109,6 +116,34 @@ class ReferenceSlip:
             return y_now
         y_before = self.road.surfaces[idx - 1].optimum_at(max(speed, 0.05))
         w = Transition(self.road.starts[idx], 0.0, 1.0).weight(t)
+        return y_before + (y_now - y_before) * w
+
+    def update_each(self, t: float, speed: float, indices) -> tuple[float, ...]:
+        """y_m per wheel at time t, each wheel on its own patch (`indices`, a road laid out in
+        space): a wheel's change time is the first period it is seen on a new patch."""
+        if self.kind == "fixed":
+            return (self.fixed,) * len(indices)
+        if self._wheels is None:
+            self._wheels = [[] for _ in indices]
+        out = []
+        for history, idx in zip(self._wheels, indices):
+            if not history or history[-1][0] != idx:
+                history.append((idx, t, self._table_level(self.road.surfaces[idx], speed)))
+            out.append(self._wheel_reference(history, t, speed))
+        return tuple(out)
+
+    def _wheel_reference(self, history, t: float, speed: float) -> float:
+        """One wheel's y_m from its patches so far: (43)'s blend at each change, as `update`."""
+        if self.kind == "table":
+            y = history[0][2]
+            for (_, _, before), (_, t_change, level) in zip(history, history[1:]):
+                y += (level - before) * Transition(t_change, 0.0, 1.0).weight(t)
+            return y
+        y_now = self.road.surfaces[history[-1][0]].optimum_at(max(speed, 0.05))
+        if len(history) == 1 or self.kind == "onboard":
+            return y_now
+        y_before = self.road.surfaces[history[-2][0]].optimum_at(max(speed, 0.05))
+        w = Transition(history[-1][1], 0.0, 1.0).weight(t)
         return y_before + (y_now - y_before) * w
 
     def transitions(self) -> list[Transition]:

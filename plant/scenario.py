@@ -1,7 +1,11 @@
-"""Braking scenarios: initial speed, the plant's vehicle and a timed surface schedule, from TOML.
+"""Braking scenarios: initial speed, the plant's vehicle and the road, from TOML.
 
 A scenario is a built-in name (a file in plant/scenarios/) or a path to a .toml file.
 The vehicle keys set the plant only; the ECU keeps its own nominal calibration.
+The road is either a time schedule (`[[segment]]`: every wheel changes surface at
+the same instant, the paper's road) or laid out in space (`[[patch]]`: from a
+distance in metres from the brake point, each wheel reading the patch under its
+own contact point, plant/road.py); a file has one or the other.
 """
 from __future__ import annotations
 
@@ -14,7 +18,7 @@ from typing import Any
 
 from plant.params import BAR, DEFAULT_PARAMS, GRAVITY, VehicleParams
 from plant.sensors import DEFAULT_SENSORS, SensorParams
-from plant.road import Road
+from plant.road import SIDES, Road, SpatialRoad
 from plant.surfaces import DEFAULT_LOCKED_RATIO, SURFACES, Surface
 
 #: Optional vehicle keys: (VehicleParams field, scale from the key's unit to SI, range in
@@ -42,8 +46,11 @@ SENSOR_KEYS: dict[str, tuple[str, float, tuple[float, float], bool]] = {
     "pitch_time_constant_s": ("pitch_time_constant", 1.0, (0.0, 2.0), False),
     "seed": ("seed", 1, (0, 2**31 - 1), True),
 }
-_TOP_KEYS = ("name", "v0", "mass_kg", "cruise_s", *VEHICLE_KEYS, "sensors", "segment")
-_SEGMENT_KEYS = ("surface", "mu0", "png", "locked_ratio", "optimal_slip", "duration")
+_TOP_KEYS = ("name", "v0", "mass_kg", "cruise_s", *VEHICLE_KEYS, "sensors", "segment", "patch")
+_SURFACE_KEYS = ("surface", "mu0", "png", "locked_ratio", "optimal_slip")
+_SEGMENT_KEYS = (*_SURFACE_KEYS, "duration")
+_PATCH_KEYS = ("from_m", "side", *_SURFACE_KEYS)
+_PATCH_FROM_MAX = 10000.0  # m
 _V0_MAX = 70.0  # m/s
 _MASS_RANGE = (300.0, 5000.0)  # kg
 _MU0_MAX = 2.0
@@ -63,6 +70,16 @@ class Segment:
 
 
 @dataclass(frozen=True)
+class Patch:
+    """One stretch of road in space: its surface from `from_m` metres after the brake point
+    until the next patch's start, on `side` ("both" for the half car)."""
+
+    from_m: float
+    surface: Surface
+    side: str = "both"
+
+
+@dataclass(frozen=True)
 class Scenario:
     """A braking run: name, initial speed v0 (m/s), mass (kg), road segments, vehicle overrides.
 
@@ -78,6 +95,7 @@ class Scenario:
     # s driven at v0 with the brake released before the driver brakes at t = 0 (the run's
     # trace starts at t = -cruise): the wheels roll free and the accelerometer reads the grade
     cruise: float = 0.0
+    patches: tuple[Patch, ...] = ()  # a road in space ([[patch]]); then no segments
 
     def sensor_params(self) -> SensorParams:
         """The sensors of this run: the defaults with this scenario's [sensors] keys."""
@@ -87,14 +105,24 @@ class Scenario:
         """The plant's parameters: the defaults with this scenario's mass and vehicle keys."""
         return replace(DEFAULT_PARAMS.with_mass(self.mass_kg), **dict(self.vehicle))
 
-    def road(self) -> Road:
-        """The surface schedule of this scenario."""
+    def road(self) -> Road | SpatialRoad:
+        """The road of this scenario: its time schedule, or its patches laid out in space."""
+        if self.patches:
+            return SpatialRoad(tuple(p.surface for p in self.patches),
+                               tuple(p.from_m for p in self.patches))
         durations = [s.duration for s in self.segments if s.duration is not None]
         return Road.from_durations([s.surface for s in self.segments], durations)
 
     def segment_starts(self) -> tuple[float, ...]:
-        """Start time (s) of each segment; the first is 0."""
-        return self.road().starts
+        """Start time (s) of each segment of a time schedule; the first is 0 (a road in space
+        has its changes when the wheels get there: the plant node records them)."""
+        road = self.road()
+        return road.starts if not road.spatial else (0.0,)
+
+    @property
+    def surfaces(self) -> tuple[Surface, ...]:
+        """The surfaces of the road, in order (segments or patches)."""
+        return tuple(x.surface for x in (self.patches or self.segments))
 
 
 def _fail(source: str, key: str, problem: str) -> ScenarioError:
@@ -138,7 +166,39 @@ def _segment(table: Any, i: int, last: bool, source: str) -> Segment:
     if not isinstance(table, dict):
         raise _fail(source, where, f"must be a table ([[segment]]), got {table!r}")
     _check_keys(table, _SEGMENT_KEYS, f"{where}.", source)
+    surface = _surface(table, where, f"segment{i}", source)
+    if last:
+        if "duration" in table:
+            raise _fail(source, f"{where}.duration",
+                        "the last segment lasts until the stop; remove its duration")
+        return Segment(surface, None)
+    if "duration" not in table:
+        raise _fail(source, f"{where}.duration", "missing (only the last segment may omit it)")
+    return Segment(surface, _positive(table["duration"], f"{where}.duration", source))
 
+
+def _patch(table: Any, i: int, source: str) -> Patch:
+    """One [[patch]] table: from_m, side, and a surface as a segment's."""
+    where = f"patch[{i}]"
+    if not isinstance(table, dict):
+        raise _fail(source, where, f"must be a table ([[patch]]), got {table!r}")
+    _check_keys(table, _PATCH_KEYS, f"{where}.", source)
+    if "from_m" not in table:
+        raise _fail(source, f"{where}.from_m", "missing (metres from the brake point)")
+    start = _number(table["from_m"], f"{where}.from_m", source)
+    if not 0.0 <= start <= _PATCH_FROM_MAX:
+        raise _fail(source, f"{where}.from_m", f"must be in [0, {_PATCH_FROM_MAX:g}], got {start!r}")
+    side = table.get("side", "both")
+    if side not in SIDES:
+        raise _fail(source, f"{where}.side", f"must be one of {', '.join(SIDES)}, got {side!r}")
+    if side != "both":
+        raise _fail(source, f"{where}.side", f"{side!r}: this half car has one wheel per axle and "
+                    "no sides; a road whose sides differ needs the full car")
+    return Patch(start, _surface(table, where, f"patch{i}", source), side)
+
+
+def _surface(table: dict, where: str, custom_name: str, source: str) -> Surface:
+    """The surface of a segment or patch table: a named one, or the custom keys."""
     custom = [k for k in ("mu0", "png") if k in table]
     if "surface" in table:
         if "locked_ratio" in table:
@@ -169,26 +229,23 @@ def _segment(table: Any, i: int, last: bool, source: str) -> Segment:
         slip = table.get("optimal_slip")
         if slip is not None:
             slip = _optimal_slip(slip, f"{where}.optimal_slip", source)
-        surface = Surface(f"segment{i}", mu0, png, slip, ratio)
+        surface = Surface(custom_name, mu0, png, slip, ratio)
     else:
         raise _fail(source, f"{where}.surface", "missing (give a surface name or mu0 and png)")
-
-    if last:
-        if "duration" in table:
-            raise _fail(source, f"{where}.duration",
-                        "the last segment lasts until the stop; remove its duration")
-        return Segment(surface, None)
-    if "duration" not in table:
-        raise _fail(source, f"{where}.duration", "missing (only the last segment may omit it)")
-    return Segment(surface, _positive(table["duration"], f"{where}.duration", source))
+    return surface
 
 
 def parse_scenario(data: dict, source: str) -> Scenario:
     """Validate a parsed TOML table into a Scenario; errors name `source` and the key."""
     _check_keys(data, _TOP_KEYS, "", source)
-    for key in ("name", "v0", "segment"):
+    for key in ("name", "v0"):
         if key not in data:
             raise _fail(source, key, "missing (required)")
+    if "segment" in data and "patch" in data:
+        raise _fail(source, "patch", "give the road either as [[segment]] tables (in time) or "
+                    "as [[patch]] tables (in space), not both")
+    if "segment" not in data and "patch" not in data:
+        raise _fail(source, "segment", "missing (required, or [[patch]] tables: the road in space)")
 
     name = data["name"]
     if not isinstance(name, str) or not name:
@@ -225,6 +282,19 @@ def parse_scenario(data: dict, source: str) -> Scenario:
                 raise _fail(source, f"sensors.{key}", f"must be in [{lo:g}, {hi:g}], got {x!r}")
             sensors.append((field, int(x) if whole else x * scale))
 
+    if "patch" in data:
+        tables = data["patch"]
+        if not isinstance(tables, list) or not tables:
+            raise _fail(source, "patch", "must be a non-empty list of [[patch]] tables")
+        patches = tuple(_patch(t, i, source) for i, t in enumerate(tables))
+        if patches[0].from_m != 0.0:
+            raise _fail(source, "patch[0].from_m", f"must be 0 (the road at the brake point), "
+                        f"got {patches[0].from_m!r}")
+        for i in range(1, len(patches)):
+            if patches[i].from_m <= patches[i - 1].from_m:
+                raise _fail(source, f"patch[{i}].from_m", "must be greater than the patch "
+                            f"before's ({patches[i - 1].from_m:g} m), got {patches[i].from_m!r}")
+        return Scenario(name, v0, mass, (), tuple(vehicle), tuple(sensors), cruise, patches)
     tables = data["segment"]
     if not isinstance(tables, list) or not tables:
         raise _fail(source, "segment", "must be a non-empty list of [[segment]] tables")

@@ -438,7 +438,7 @@ def test_integrators_rhs_is_the_forces_and_eq15(surface, v, w_f, w_r, p_f, p_r, 
     bit for bit what slip_of, forces() and (15) with brake_torque give."""
     prm = DEFAULT_PARAMS.with_mass(mass)
     plant = one_surface_plant(surface, prm)
-    accel, dw_f, dw_r = plant._rhs(SURFACES[surface])(v, w_f, w_r, p_f, p_r)
+    accel, dw_f, dw_r = plant._rhs((SURFACES[surface],) * 2)(v, w_f, w_r, p_f, p_r)
     r = prm.wheel_radius
     v_slip = v if v > 0.05 else 0.05
     lam = (1.0 - r * w_f / v_slip, 1.0 - r * w_r / v_slip)
@@ -446,7 +446,7 @@ def test_integrators_rhs_is_the_forces_and_eq15(surface, v, w_f, w_r, p_f, p_r, 
     assert accel == (0.0 if v <= 0.0 else acc)
     assert dw_f == (f_f * r - prm.brake_torque(p_f)) / prm.wheel_inertia
     assert dw_r == (f_r * r - prm.brake_torque(p_r)) / prm.wheel_inertia
-    held = plant._rhs(SURFACES[surface], (0.2, None))(v, w_f, w_r, p_f, p_r)
+    held = plant._rhs((SURFACES[surface],) * 2, (0.2, None))(v, w_f, w_r, p_f, p_r)
     assert held[1] == 0.0
     assert held[0] == (0.0 if v <= 0.0 else plant.forces(0.0, v, (0.2, lam[1]))[2])
 
@@ -457,14 +457,16 @@ prescribed = st.one_of(st.none(), st.sampled_from([0.0, 1.0, 0.2]), st.floats(-1
 @settings(deadline=None, max_examples=400)
 @given(st.sampled_from(sorted(SURFACES)), st.floats(0.0, 60.0), st.floats(0.0, 250.0),
        st.floats(0.0, 250.0), st.floats(0.0, 2e7), st.floats(0.0, 2e7), masses,
-       st.sampled_from([0.0, 0.08, -0.05]), prescribed, prescribed)
+       st.sampled_from([0.0, 0.08, -0.05]), prescribed, prescribed,
+       st.sampled_from(sorted(SURFACES)))
 def test_specialised_rhs_is_the_generic_one(surface, v, w_f, w_r, p_f, p_r, mass, grade,
-                                            fix_f, fix_r):
+                                            fix_f, fix_r, rear):
     """The half car's inlined two-wheel right-hand side (Plant._rhs) gives exactly the floats
-    of the generic one written over the wheels (Plant.wheel_rhs), prescribed wheels included."""
+    of the generic one written over the wheels (Plant.wheel_rhs), prescribed wheels included,
+    and a surface of its own under each wheel (a road laid out in space)."""
     from dataclasses import replace
     plant = one_surface_plant(surface, replace(DEFAULT_PARAMS.with_mass(mass), grade=grade))
-    surf = SURFACES[surface]
+    surf = (SURFACES[surface], SURFACES[rear])
     fixed = None if fix_f is None and fix_r is None else (fix_f, fix_r)
     accel, dw_f, dw_r = plant._rhs(surf, fixed)(v, w_f, w_r, p_f, p_r)
     g_accel, g_dw = plant.wheel_rhs(surf, fixed)(v, (w_f, w_r), (p_f, p_r))

@@ -116,7 +116,8 @@ def _do_run(args) -> int:
     if "plant" not in result:
         raise UsageError("the plant left no trace")
     cfg = RunConfig(sc, args.controller, args.reference, args.ecu, calibration=cal)
-    trace = trace_from_rows(result["plant"]["rows"], cfg, result["plant"]["stopped"])
+    trace = trace_from_rows(result["plant"]["rows"], cfg, result["plant"]["stopped"],
+                            segment_starts=result["plant"].get("segment_starts"))
     ecu_report = result.get("ecu", {})  # theta as the ECU process reported it (ecu/__main__.py)
     trace.meta.update(theta_meta(cfg.calibration, ecu_report.get("theta_initial"),
                                  ecu_report.get("theta_final")))

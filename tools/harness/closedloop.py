@@ -199,7 +199,8 @@ def run(cfg: RunConfig) -> Trace:
             frames = link.to_plant(plant, k, frames, replies)
         if not frames:
             break
-    trace = trace_from_rows(plant.rows + [plant.final_row()], cfg, plant.stopped, plant.wheels)
+    trace = trace_from_rows(plant.rows + [plant.final_row()], cfg, plant.stopped, plant.wheels,
+                            plant.segment_starts())
     if ecu is not None and ecu.onboard:
         attach_onboard(trace, ecu.onboard_log)
     trace.meta["fallback_periods"] = plant.fallback_periods
@@ -234,9 +235,11 @@ def attach_onboard(trace: Trace, log) -> None:
     trace.onboard_s_hat = np.array([r[1] for r in rows], dtype=float)
 
 
-def trace_from_rows(rows, cfg: RunConfig, stopped: bool, wheels: tuple[str, ...] = HALF) -> Trace:
+def trace_from_rows(rows, cfg: RunConfig, stopped: bool, wheels: tuple[str, ...] = HALF,
+                    segment_starts=None) -> Trace:
     """A Trace from the plant node's rows (plant/node.py row_fields of `wheels`), in memory or
-    from a file."""
+    from a file; `segment_starts`: the instants the surface changed under a wheel
+    (PlantNode.segment_starts), by default the scenario's time schedule."""
     a = np.array(rows, dtype=float)
     col = {name: i for i, name in enumerate(row_fields(wheels))}
 
@@ -251,10 +254,12 @@ def trace_from_rows(rows, cfg: RunConfig, stopped: bool, wheels: tuple[str, ...]
                  v_est=a[:, col["v_est"]], accel_est=a[:, col["accel_est"]],
                  omega_meas=pair("omega_meas"), accel_meas=a[:, col["accel_meas"]],
                  sensor_fault=a[:, col["sensor_fault"]],
-                 segment_starts=cfg.scenario.road().starts, stopped=stopped, wheels=wheels,
+                 segment_starts=(tuple(segment_starts) if segment_starts is not None
+                                 else cfg.scenario.segment_starts()),
+                 stopped=stopped, wheels=wheels,
                  meta={"scenario": cfg.scenario.name, "controller": cfg.controller,
                        "reference": cfg.reference, "ecu": cfg.ecu,
-                       "surface_names": [seg.surface.name for seg in cfg.scenario.segments],
+                       "surface_names": [surf.name for surf in cfg.scenario.surfaces],
                        "theta_initial": None, "theta_final": None})
 
 

@@ -110,7 +110,7 @@ def process_row(fault: str, scenario: str = "paper", seed: int = 1, label: str |
                 "note": "plant killed: no trace; the log holds the run up to the kill"}
     plant = result["plant"]
     trace = trace_from_rows(plant["rows"], RunConfig(load_scenario(scenario), controller, ecu=ecu),
-                            plant["stopped"])
+                            plant["stopped"], segment_starts=plant.get("segment_starts"))
     trace.meta.update(fault_meta(result))
     return {**_result_row(label, trace), "exit_status": result["exit_status"]}
 

@@ -122,11 +122,13 @@ def _distance_check(q, x, k, axis) -> dict | None:
 
 
 def _segment_starts(q, axis, scenario) -> list[float]:
-    """Surface changes: the scenario's, when it is recognised, else from PLANT_TRUTH_B.Surface.
+    """Surface changes: the scenario's time schedule, when it is recognised, else from
+    PLANT_TRUTH_B.Surface (the front wheel's: on a road laid out in space the rear's come
+    a wheelbase later and are not in the log).
 
     The plant reports the surface every second period; a change lies after the last
     frame with the old surface, taken as the period after it."""
-    if scenario is not None:
+    if scenario is not None and not scenario.road().spatial:
         return list(scenario.road().starts)
     return [0.0] + [last_old + axis["period_s"] for last_old, _ in _changes(q, axis)]
 
@@ -156,7 +158,7 @@ def _infer(q, meta, has_ecu, axis) -> None:
     if axis["offset_periods"] == 0 and not math.isnan(v[0]):
         for name in BUILTIN_NAMES:
             sc = load_scenario(name)
-            if abs(sc.v0 - v[0]) > 0.011:
+            if abs(sc.v0 - v[0]) > 0.011 or sc.road().spatial:  # matched by time: a schedule
                 continue
             starts = [s for s in sc.road().starts[1:] if s <= t_end]
             if len(starts) != len(changes):
@@ -167,7 +169,7 @@ def _infer(q, meta, has_ecu, axis) -> None:
     scenario = matches[0] if len(matches) == 1 else None
     if scenario is not None:
         meta["scenario"] = scenario.name
-        meta["surface_names"] = [seg.surface.name for seg in scenario.segments]
+        meta["surface_names"] = [surf.name for surf in scenario.surfaces]
         meta["_scenario"] = scenario
     n_seg = int(np.nanmax(q["surface"])) + 1 if (~np.isnan(q["surface"])).any() else 1
     if not meta["surface_names"]:

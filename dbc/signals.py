@@ -27,7 +27,7 @@ from functools import lru_cache
 from dbc.codec import load
 
 #: SI units per DBC unit ("" and the SI units themselves: 1)
-SI_PER_UNIT = {"bar": 1.0e5, "bar/s": 1.0e5}
+SI_PER_UNIT = {"bar": 1.0e5, "bar/s": 1.0e5, "us": 1.0e-6}
 
 
 def round_shift(x: int, shift: int) -> int:

@@ -134,8 +134,8 @@ class EcuNode:
         self.period_modulo = message_signals("BRAKE_DEMAND", self.codec.db)["PlantPeriod"].raw_max + 1
         # the calibration's period against the plant's (BRAKE_DEMAND.PlantPeriodUs): a plant of
         # another period is not regulated (ECU_DIAG.PeriodMismatch); its period, us, once seen
-        self.period_us = message_signals("BRAKE_DEMAND", self.codec.db)["PlantPeriodUs"].clamp(
-            round(cal.period * 1e6))
+        self.period_us = message_signals("BRAKE_DEMAND", self.codec.db)["PlantPeriodUs"].to_raw_si(
+            cal.period)
         self.plant_period_us: int | None = None
 
     def theta_si(self) -> list | None:
@@ -188,7 +188,7 @@ class EcuNode:
     def period_mismatch(self) -> bool:
         """True if the plant's BRAKE_DEMAND says another period than the calibration's: the
         ECU's timing, filters and gains are for its own period, so it does not regulate."""
-        if self.rx.by_name["BRAKE_DEMAND"].last_ok is None:
+        if self._demand_slot.accepted == 0:  # no authentic BRAKE_DEMAND yet: nothing to compare
             return False
         plant = self.rx.raw("BRAKE_DEMAND", "PlantPeriodUs")
         if plant == self.period_us:

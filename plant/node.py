@@ -140,9 +140,6 @@ class PlantNode:
         # BRAKE_DEMAND.PlantPeriod (VALVE_CMD.AnswersPeriod) carries k modulo its range + 1 (2^16)
         period_signal = self.codec.by_name["BRAKE_DEMAND"].get_signal_by_name("PlantPeriod")
         self.period_modulo = int(period_signal.maximum) + 1
-        # BRAKE_DEMAND.PlantPeriodUs: the ECU regulates only a plant of its own period
-        period_us = self.codec.by_name["BRAKE_DEMAND"].get_signal_by_name("PlantPeriodUs")
-        self.period_us = min(int(period_us.maximum), round(period * 1e6))
         self.period_mismatch = 0  # ECU_DIAG.PeriodMismatch: the ECU runs another period
         # how many periods old the answered period may be: 0 in lockstep (only this period's
         # command); realtime has a reply latency and passes the receive timeout (dbc/rx.py)
@@ -153,6 +150,8 @@ class PlantNode:
         self.observer_error = [math.nan] * n  # e_tilde_1 per wheel (ECU_CTRL_*)
         # raw <-> SI of every signal, from the DBC's scales and ranges (dbc/signals.py)
         self.sig = {name: message_signals(name, self.codec.db) for name in SIGNALS}
+        # BRAKE_DEMAND.PlantPeriodUs: the ECU regulates only a plant of its own period
+        self.period_us = self.sig["BRAKE_DEMAND"]["PlantPeriodUs"].to_raw_si(period)
         # message -> ((signal, its encoder, source, wheel index), ...) of WHEEL_SIGNALS
         self._wheel_signals = {
             msg: tuple((name, self.sig[msg][name].to_raw_si, source, i)

@@ -3,6 +3,7 @@ against Burckhardt's published mu-slip curves (written out here, independently o
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -24,7 +25,7 @@ from plant.tyres import (
     peak_argument,
     relaxation,
 )
-from tools.studies.tyre_fit import fit_all
+from tools.studies.tyre_fit import check_table, fit_all, fit_table
 
 #: Burckhardt's (c1, c2, c3), as quoted by Savaresi and Tanelli 2010 (shared/REFERENCES.md).
 BURCKHARDT_SETS = {
@@ -274,3 +275,25 @@ def test_the_stated_residual_is_the_modules_against_burckhardt(name):
     row = MAGIC_FORMULA_SURFACES[name]
     assert math.sqrt(float(np.mean(err ** 2))) == pytest.approx(row.residual_rms, rel=2e-3, abs=1e-5)
     assert float(np.max(np.abs(err))) == pytest.approx(row.residual_max, abs=1e-4)
+
+
+def _generated(name: str) -> str:
+    text = (Path(__file__).resolve().parents[1] / "docs" / "ASSUMPTIONS.md").read_text()
+    begin = f"<!-- tyre_fit: {name} (python -m tools.studies.tyre_fit) -->\n"
+    assert begin in text, name
+    return text.split(begin, 1)[1].split("\n<!-- end tyre_fit -->", 1)[0]
+
+
+def test_the_docs_tables_are_what_the_fit_script_gives():
+    assert _generated("fit_table") == fit_table()
+    assert _generated("check_table") == check_table()
+
+
+@pytest.mark.parametrize("name, c4_ratios", [("dry", (0.328, 0.162)), ("wet", (0.313, 0.151)),
+                                             ("snow", (0.321, 0.149))])
+def test_burckhardts_velocity_factor_would_drop_the_locked_ratio(name, c4_ratios):
+    """The docs' reason to leave exp(-c4 s v) out: at 40 m/s, c4 = 0.02 / 0.04 s/m, the locked/peak
+    ratio of Burckhardt's own curve falls from about 0.65 to about 0.3 / 0.15."""
+    for c4, expected in zip((0.02, 0.04), c4_ratios):
+        mu = burckhardt_mu(FINE_SLIP, name) * np.exp(-c4 * FINE_SLIP * 40.0)
+        assert mu[-1] / mu.max() == pytest.approx(expected, abs=0.002)

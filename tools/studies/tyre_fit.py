@@ -9,9 +9,11 @@ only), with bounds that keep the tyre realistic: C in [1, 2.5], the slip
 stiffness per unit load k in [15, 25] (Pacejka's passenger-car range), E <= 1
 (so the argument stays monotone in slip).  Several starts; the best is kept.
 
-    python -m tools.studies.tyre_fit     # prints the rows of plant/tyres.py's table
+    python -m tools.studies.tyre_fit     # the rows of plant/tyres.py's table, then the
+                                         # two tables of docs/ASSUMPTIONS.md's tyre section
 
-tests/test_tyres.py runs `fit_all` and compares with the committed table.
+tests/test_tyres.py runs `fit_all` and compares with the committed table, and
+compares `fit_table` and `check_table` with the text in docs/ASSUMPTIONS.md.
 """
 from __future__ import annotations
 
@@ -19,6 +21,8 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+
+from plant.tyres import MAGIC_FORMULA_SURFACES, NOMINAL_LOAD, MagicFormula
 
 #: (c1, c2, c3) per surface, Savaresi and Tanelli 2010 (shared/REFERENCES.md).
 BURCKHARDT = {
@@ -28,6 +32,9 @@ BURCKHARDT = {
     "ice": (0.05, 306.39, 0.0),
 }
 SLIP_GRID = np.linspace(0.0, 1.0, 1001)
+#: the finer grid the peak, optimum and locked ratio are read on, and the speeds, m/s
+CHECK_GRID = np.linspace(0.0, 1.0, 20001)
+CHECK_SPEEDS = (5.0, 20.0, 40.0)
 #: bounds of (mu_0, C, k, E)
 LOWER = np.array([1e-3, 1.0, 15.0, -10.0])
 UPPER = np.array([2.0, 2.5, 25.0, 1.0])
@@ -118,10 +125,48 @@ def fit_all() -> list[Fit]:
     return [fit_surface(name) for name in BURCKHARDT]
 
 
+def curve_figures(mu: np.ndarray, flat: bool) -> tuple[float, float, float]:
+    """(peak mu, optimum slip, locked/peak) of a curve over CHECK_GRID; on a flat curve (no
+    interior peak, Burckhardt's ice) the optimum is the first slip reaching 99 % of the peak."""
+    peak = float(mu.max())
+    i = int(np.argmax(mu >= 0.99 * peak)) if flat else int(np.argmax(mu))
+    return peak, float(CHECK_GRID[i]), float(mu[-1]) / peak
+
+
+def fit_table() -> str:
+    """The committed constants of plant/tyres.py with their residuals, as Markdown."""
+    lines = ["| surface | mu_0 | C_x | k_x (1/unit slip) | E_x | rms of mu | max abs of mu |",
+             "|---|---|---|---|---|---|---|"]
+    for row in MAGIC_FORMULA_SURFACES.values():
+        lines.append(f"| {row.name} | {row.mu_peak:.4f} | {row.shape:.4f} | {row.slip_stiffness:.2f} "
+                     f"| {row.curvature:.4f} | {row.residual_rms:.5f} | {row.residual_max:.4f} |")
+    return "\n".join(lines)
+
+
+def check_table() -> str:
+    """Peak mu, optimum slip and locked/peak of the Magic Formula at F_z0 against Burckhardt's."""
+    lines = ["| surface | speed m/s | peak mu: Burckhardt / MF | optimum slip: B / MF "
+             "| locked/peak: B / MF |", "|---|---|---|---|---|"]
+    for name, (c1, c2, c3) in BURCKHARDT.items():
+        ref = curve_figures(burckhardt(CHECK_GRID, c1, c2, c3), c3 == 0.0)
+        tyre = MagicFormula.for_surface(name)
+        for v in CHECK_SPEEDS:
+            mu = np.array([tyre.longitudinal_force(float(s), v, NOMINAL_LOAD)
+                           for s in CHECK_GRID]) / NOMINAL_LOAD
+            mf = curve_figures(mu, c3 == 0.0)
+            lines.append(f"| {name} | {v:.0f} | {ref[0]:.3f} / {mf[0]:.3f} | {ref[1]:.3f} / "
+                         f"{mf[1]:.3f} | {ref[2]:.3f} / {mf[2]:.3f} |")
+    return "\n".join(lines)
+
+
 def main() -> None:
-    """Print the table rows."""
+    """Print the table rows of plant/tyres.py, then the two tables of the docs."""
     for fit in fit_all():
         print(fit.row())
+    print()
+    print(fit_table())
+    print()
+    print(check_table())
 
 
 if __name__ == "__main__":

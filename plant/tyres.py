@@ -117,7 +117,7 @@ class DugoffPaper:
 
     def combined_force(self, slip: float, slip_angle: float, speed: float,
                        normal_load: float) -> tuple[float, float]:
-        """(F_x, 0) at slip angle 0; the paper's tyre has no lateral force, so any other angle is refused."""
+        """(F_x, 0) at slip angle 0; any other angle is refused (the paper has no lateral force)."""
         if slip_angle != 0.0:
             raise NotImplementedError("the paper's tyre (2)-(4) has no lateral force")
         return self.longitudinal_force(slip, speed, normal_load), 0.0
@@ -150,11 +150,11 @@ MAGIC_FORMULA_SURFACES: dict[str, MagicFormulaSurface] = {
 
 
 def magic_formula(x: float, shape: float, curvature: float) -> float:
-    """sin(C atan(x - E (x - atan x))): the Magic Formula over D at the stiffness-scaled slip x = B s."""
+    """sin(C atan(x - E (x - atan x))): the Magic Formula over D at x = B s."""
     return math.sin(shape * math.atan(x - curvature * (x - math.atan(x))))
 
 
-@lru_cache(maxsize=None)  # a constant of the curve's shape, asked for at every combined force
+@lru_cache(maxsize=None)  # a constant of the curve's shape, asked for at every optimal_slip
 def peak_argument(shape: float, curvature: float) -> float:
     """X = B s at the peak: the root of (1 - E) X + E atan X = tan(pi / (2 C)), C > 1, E <= 1."""
     if shape <= 1.0:
@@ -181,7 +181,8 @@ def relaxation(slip: float, slip_transient: float, speed: float,
 
 def cornering_stiffness(normal_load: float) -> float:
     """K_y = a3 sin(2 atan(F_z / a4)) in N/rad, Bakker et al.'s load dependence."""
-    return CORNERING_STIFFNESS_MAX * math.sin(2.0 * math.atan(normal_load / CORNERING_STIFFNESS_LOAD))
+    ratio = normal_load / CORNERING_STIFFNESS_LOAD
+    return CORNERING_STIFFNESS_MAX * math.sin(2.0 * math.atan(ratio))
 
 
 @dataclass(frozen=True)
@@ -216,12 +217,13 @@ class MagicFormula:
             return 0.0  # a lifted wheel carries no force
         s = max(-1.0, min(1.0, slip))
         d = self.peak_friction(normal_load) * normal_load
+        # F_x0 = D_x sin(C_x atan(B_x s - E_x (B_x s - atan(B_x s))))
         return d * magic_formula(self.stiffness_factor(normal_load) * s, self.surface.shape,
                                  self.surface.curvature)
 
     def combined_force(self, slip: float, slip_angle: float, speed: float,
                        normal_load: float) -> tuple[float, float]:
-        """(F_x, F_y) by the friction ellipse on the stiffness-weighted slips (the brush model's sharing)."""
+        """(F_x, F_y): a friction ellipse on the stiffness-weighted slips, shared as the brush model."""
         if normal_load <= 0.0:
             return 0.0, 0.0
         s = max(-1.0, min(1.0, slip))
@@ -239,6 +241,7 @@ class MagicFormula:
 
     @property
     def _peak_x(self) -> float:
+        """X_x = B_x s at the peak of this surface's curve."""
         return peak_argument(self.surface.shape, self.surface.curvature)
 
 

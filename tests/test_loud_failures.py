@@ -107,7 +107,7 @@ def test_a_cut_off_above_every_speed_reports_the_lock_and_warns(capsys):
     assert "--ecu-set cutoff_speed=50" in line, err
     # the same calibration in the table: the lock row shows it too
     assert main(["simulate", "--ecu-set", "cutoff_speed=50"]) == 1
-    assert re.search(r"^wheel lock above cut-off\s+9\.0\d\d s$", capsys.readouterr().out, re.M)
+    assert re.search(r"^wheel lock above 10 km/h\s+9\.0\d\d s$", capsys.readouterr().out, re.M)
 
 
 def test_a_wrong_wheel_radius_exits_1_naming_the_cause(capsys):

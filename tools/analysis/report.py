@@ -34,7 +34,7 @@ def kpi_rows(k: dict) -> list[tuple[str, str]]:
         ("stopping distance", fmt(k["stopping_distance_m"], " m")),
         ("stopping time", fmt(k["stopping_time_s"], " s")),
         *((f"slip RMS error {w}", fmt(e)) for w, e in rms.items()),
-        ("wheel lock above cut-off", fmt(k["wheel_lock_s"], " s")),  # kpi.LOCK_SPEED, 10 km/h
+        ("wheel lock above 10 km/h", fmt(k["wheel_lock_s"], " s")),  # kpi.LOCK_SPEED
         ("FAILSAFE entries", fmt(k.get("failsafe_entries"))),
         ("valve fallback", fmt(k.get("plant_fallback_periods"), " periods")),
         ("missed ECU cycles", fmt(k.get("missed_cycles"))),

@@ -528,7 +528,7 @@ def plot(rows: list[dict], path: Path) -> Path:
     a = ax[1, 0]
     lock = np.array([r["wheel_lock_s"] for r in rows], dtype=float)
     a.hist(lock, bins=40, color="tab:orange")
-    a.set_xlabel("wheel lock above the cut-off, s")
+    a.set_xlabel("wheel lock above 10 km/h, s")
     a.set_ylabel("samples")
     a.set_yscale("log")
     a.set_title(f"wheel lock ({int(np.count_nonzero(lock > 0))} of {len(rows)} samples > 0)")

@@ -12,6 +12,14 @@ ideal:          both wheels on the reference slip from t = 0 (prescribed slip,
 ideal-actuator: every wheel on full build from the real valves and hydraulics
                 until its slip first reaches y_m, ideal tracking from that
                 period on (`TrackOnReach`): the actuator's limit.
+oracle:         a brute-force receding-horizon valve scheduler with perfect
+                information (`Oracle`): every period, for each wheel in turn,
+                each of 13 valve commands is tried on a copy of the plant over
+                a 20 ms horizon, and the one that leaves the car slowest is
+                applied. It uses the real valves, dead times and hydraulics and
+                the true tyre (no y_m), so it checks the other two: a bound that
+                is one stops no farther than the oracle. Slow (about 100 plant
+                periods per period).
 
 `lock_below` (the ECU's cut-off speed, or -1 for none) locks a tracking wheel
 below it, as the ECU's hand-back to plain braking does. `TrackOnReach` is also
@@ -84,6 +92,57 @@ class Ideal:
         return int(v >= self.lock_below)
 
 
+#: The oracle's valve commands per wheel: (build duty, dump duty), full build to full dump.
+ORACLE_COMMANDS = (tuple((k / 6.0, 0.0) for k in range(6, 0, -1)) + ((0.0, 0.0),)
+                   + tuple((0.0, k / 6.0) for k in range(1, 7)))
+#: The oracle's horizon, periods (20 ms at 5 ms: past the valves' dead times and one
+#: pressure swing).
+ORACLE_HORIZON = 4
+
+
+class Oracle:
+    """Receding-horizon valve scheduling with perfect information: the plant's own model is
+    stepped ahead for each candidate command (ORACLE_COMMANDS, held over ORACLE_HORIZON
+    periods), one wheel at a time with the others on their best so far, and the command
+    that gives the lowest speed at the horizon is applied; below `lock_below` full build."""
+
+    tracking_from = None
+    needs_plant = True  # the node calls plan() with its plant and state
+
+    def __init__(self, lock_below: float = -1.0, channels: int = 2) -> None:
+        self.lock_below = lock_below
+        self.channels = channels
+        self.best = [ORACLE_COMMANDS[0]] * channels  # start from full build
+
+    def inputs(self, out, y_m: tuple[float, ...], brake_demand: float) -> PlantInputs:
+        """Not without the plant: see plan()."""
+        raise TypeError("the oracle needs the plant and its state: PlantNode calls plan()")
+
+    def plan(self, plant, state, out, brake_demand: float) -> PlantInputs:
+        """This period's valve commands, searched on `plant` from `state`."""
+        n = self.channels
+        if out.v < self.lock_below:
+            return PlantInputs((1.0,) * n, (0.0,) * n, brake_demand)
+        best = list(self.best)
+        for i in range(n):
+            scores = []
+            for cmd in ORACLE_COMMANDS:
+                trial = best[:i] + [cmd] + best[i + 1:]
+                inputs = PlantInputs(tuple(c[0] for c in trial), tuple(c[1] for c in trial),
+                                     brake_demand)
+                s = state
+                for _ in range(ORACLE_HORIZON):
+                    s, _ = plant.step(s, inputs)
+                scores.append((s.v, cmd))
+            best[i] = min(scores, key=lambda sc: sc[0])[1]  # ties: the first (more build)
+        self.best = best
+        return PlantInputs(tuple(c[0] for c in best), tuple(c[1] for c in best), brake_demand)
+
+    def mode(self, v: float) -> int:
+        """Regulating above the cut-off."""
+        return int(v >= self.lock_below)
+
+
 class IdealActuator:
     """The actuator's limit: full build from the real valves until a wheel reaches y_m, then
     ideal tracking of that wheel."""
@@ -124,6 +183,9 @@ BOUNDS = (
                        "no ECU", Ideal),
     BoundSpec("ideal-actuator", "the actuator's limit: full build until a wheel reaches the "
                                 "reference, then ideal tracking, no ECU", IdealActuator),
+    BoundSpec("oracle", "a check of the bounds: brute-force receding-horizon valve scheduling "
+                        "with perfect information (the real valves, 20 ms ahead), no ECU; slow",
+              Oracle),
 )
 NAMES = tuple(b.name for b in BOUNDS)
 

@@ -296,7 +296,9 @@ class PlantNode:
     def command(self) -> PlantInputs:
         """This period's plant inputs: the bound's or the valve command (valve_inputs), with
         `track` and `delay_periods` applied."""
-        if self.bound is not None:
+        if self.bound is not None and getattr(self.bound, "needs_plant", False):
+            inputs = self.bound.plan(self.plant, self.state, self.out, self.brake_demand)
+        elif self.bound is not None:
             inputs = self.bound.inputs(self.out, self.y_m, self.brake_demand)
         else:
             inputs = self.valve_inputs()

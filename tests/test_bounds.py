@@ -1,6 +1,6 @@
-"""The two bounds (plant/node.py, tools/harness/closedloop.py): `ideal` (the tyre-only limit) and
+"""The bounds (plant/node.py, tools/harness/closedloop.py): `ideal` (the tyre-only limit),
 `ideal-actuator` (full build from the real valves until a wheel's slip first reaches the
-reference, ideal tracking of that wheel from then on)."""
+reference, ideal tracking of that wheel from then on) and the `oracle` that checks them."""
 from __future__ import annotations
 
 import numpy as np
@@ -74,3 +74,33 @@ def test_run_refuses_bus_faults_without_an_ecu(capsys):
     assert cli.main(["run", "--controller", "ideal-actuator", "--fault", "drop:0.1"]) == 2
     err = capsys.readouterr().err
     assert err == "abs-sim: error: bus faults need an ECU on the bus; --controller ideal-actuator has none\n"
+
+
+def _short(surface: str, v0: float = 12.0):
+    from plant.scenario import parse_scenario
+
+    return parse_scenario({"name": f"short-{surface}", "v0": v0,
+                           "segment": [{"surface": surface}]}, "test")
+
+
+@pytest.mark.parametrize("surface", ["dry", "wet"])
+def test_the_oracle_checks_the_actuator_bound_on_one_surface(surface):
+    """The brute-force scheduler (plant/bounds.py Oracle: the real valves, the true tyre, 20 ms
+    ahead) against the bounds on one surface from 12 m/s, the optimizer reference: the
+    actuator bound stops no farther than the oracle (it is a bound) and within 1 % of it,
+    the tyre-only limit shorter still, plain braking longer (measured on dry: 8.3979 m
+    against the oracle's 8.3980 m, ideal 7.972 m)."""
+    sc = _short(surface)
+    d = {c: float(run(RunConfig(sc, controller=c, reference="optimizer")).x[-1])
+         for c in ("ideal", "ideal-actuator", "oracle", "no-abs")}
+    assert d["ideal"] < d["ideal-actuator"] <= d["oracle"] < d["no-abs"], d
+    assert d["oracle"] <= 1.01 * d["ideal-actuator"], d
+
+
+def test_the_oracle_needs_the_plant():
+    """Asked like the other bounds (outputs and y_m only) the oracle refuses: it plans on the
+    plant's own model, which PlantNode hands it."""
+    from plant.bounds import make_bound
+
+    with pytest.raises(TypeError, match="needs the plant"):
+        make_bound("oracle").inputs(None, (0.2, 0.2), 1.0)

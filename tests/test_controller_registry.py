@@ -46,7 +46,7 @@ def fake_plugins(monkeypatch):
 def test_the_builtins_are_registered_in_order():
     assert registry.names()[:5] == ("fixed", "float", "bang-bang", "no-abs", "threshold")
     assert ecu_controllers()[:4] == ("odafnc", "bang-bang", "no-abs", "threshold")
-    assert controller_names()[-2:] == BOUND_NAMES == ("ideal", "ideal-actuator")
+    assert controller_names()[-3:] == BOUND_NAMES == ("ideal", "ideal-actuator", "oracle")
     assert registry.variants("odafnc") == ("fixed", "float")
     assert registry.resolve("odafnc", "float") == "float"
     assert registry.resolve("threshold", "float") == "threshold"  # --ecu only picks the ODAFNC's
@@ -96,7 +96,7 @@ def test_abs_sim_controllers_lists_every_controller(capsys):
     lines = out.out.splitlines()
     assert len(lines) == len(registry.specs()[0]) + len(BOUND_NAMES)
     assert lines[0].split()[:4] == ["odafnc", "--ecu", "fixed", "abs"]
-    for name in ("bang-bang", "no-abs", "threshold", "ideal", "ideal-actuator"):
+    for name in ("bang-bang", "no-abs", "threshold", "ideal", "ideal-actuator", "oracle"):
         line = next(x for x in lines if x.split()[0] == name)
         assert line.split()[1] in ("abs", "baseline", "bound") and len(line.split()) > 2
     assert out.err == ""

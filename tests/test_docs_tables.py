@@ -36,6 +36,7 @@ SLOW_GROUPS = {
                      "reproduce-threshold", "reproduce-cycle-rates", "reproduce-all"),
     "estimators": ("reproduce-onboard", "reproduce-ablation"),
     "studies": ("r13h", "campaign", "campaign-sensor", "campaign-attacks"),
+    "oracle": ("oracle-check",),
 }
 FAST = tuple(name for name, t in docs_tables.TABLES.items() if not t.slow)
 

@@ -103,6 +103,18 @@ class Runs:
         return campaign.campaign(tuple(f for f in campaign.FULL if not f.startswith("kill:")))
 
     @cached_property
+    def oracle(self) -> list[tuple[str, dict]]:
+        """(scenario, {controller: stopping distance}) of the oracle and the two bounds, the
+        optimizer reference, on ORACLE_SCENARIOS."""
+        out = []
+        for name in ORACLE_SCENARIOS:
+            sc = load_scenario(name)
+            out.append((name, {c: run_kpis(run(RunConfig(sc, c, "optimizer")),
+                                           RunConfig(sc, c, "optimizer"), False)
+                               ["stopping_distance_m"] for c in ORACLE_CONTROLLERS}))
+        return out
+
+    @cached_property
     def paper_kpis(self) -> dict:
         """The KPIs of `abs-sim simulate --scenario paper` (= `abs-sim run --scenario paper`)."""
         cfg = RunConfig(load_scenario("paper"), ecu="fixed", reference="onboard")
@@ -152,6 +164,21 @@ def gap(runs: Runs) -> str:
     out.append(f"| **to the tyre-only limit** | ODAFNC(table) - ideal(optimizer): all five | "
                f"**{r['gap_to_limit_m']:+.2f}** |")
     return "\n".join(out)
+
+
+#: The scenarios the oracle checks the bounds on: the paper's road, one surface, two mu-jumps.
+ORACLE_SCENARIOS = ("paper", "dry-heavy", "jump-dry-ice", "jump-ice-dry")
+ORACLE_CONTROLLERS = ("ideal", "ideal-actuator", "oracle")
+
+
+def oracle_check(runs: Runs) -> str:
+    """The actuator bound against the brute-force oracle (plant/bounds.py Oracle)."""
+    lines = ["| scenario | ideal (tyre only) | ideal-actuator (the bound) | oracle | bound / oracle |",
+             "|---|---|---|---|---|"]
+    for name, d in runs.oracle:
+        lines.append(f"| {name} | {d['ideal']:.3f} m | {d['ideal-actuator']:.3f} m | "
+                     f"{d['oracle']:.3f} m | {d['ideal-actuator'] / d['oracle']:.4f} |")
+    return "\n".join(lines)
 
 
 def mu_jumps(runs: Runs) -> str:
@@ -335,6 +362,7 @@ TABLES = {t.name: t for t in (
     Table("reproduce-ablation", "docs/REPRODUCTION.md", ablation, True),
     Table("reproduce-onboard", "docs/REPRODUCTION.md", onboard, True),
     Table("reproduce-all", "docs/REPRODUCTION.md", reproduce_all, True),
+    Table("oracle-check", "docs/REPRODUCTION.md", oracle_check, True),
     Table("timing", "docs/CAN_TIMING.md", timing_text),
     Table("timing-rates", "docs/CAN_TIMING.md", timing_rates),
     Table("dbc-frames", "docs/CAN_TIMING.md", dbc_frames),

@@ -47,3 +47,41 @@ def test_onboard_needs_no_reference_slip():
         if fid != ref:
             node.receive(fid, data, now=0.0)
     assert node.ready()
+
+
+def _answers_period(out) -> int:
+    """The AnswersPeriod of the ECU_DIAG among an ECU cycle's frames."""
+    m = Codec().by_name["ECU_DIAG"]
+    data = next(d for fid, d in out if fid == m.frame_id)
+    return m.decode(data, scaling=False, decode_choices=False)["AnswersPeriod"]
+
+
+def test_a_lost_brake_demand_leaves_ecu_diag_answering_the_next_period():
+    """ECU_DIAG.AnswersPeriod is the PlantPeriod of the cycle's BRAKE_DEMAND, or one on from the
+    last if that frame was lost: the cycle still answers the period it runs in, not an old one
+    (which the plant would take for a late reply)."""
+    codec = Codec(key=KEY)
+    plant = PlantNode(load_scenario("paper"), "table", 0.005, codec=codec, key=KEY)
+    node = EcuNode("fixed", CAL, codec=Codec(key=KEY), key=KEY)
+    demand = codec.by_name["BRAKE_DEMAND"].frame_id
+    out = node.run_period(plant.outgoing())
+    assert _answers_period(out) == 0
+    for k in (1, 2):
+        frames = plant.run_period(out)
+        out = node.run_period([f for f in frames if f[0] != demand])
+        assert _answers_period(out) == k
+    out = node.run_period(plant.run_period(out))  # BRAKE_DEMAND back: its period again
+    assert _answers_period(out) == 3
+
+
+def test_a_rejected_wheel_speeds_runs_no_cycle():
+    """Only an accepted WHEEL_SPEEDS starts the lockstep cycle: the same frame replayed, or a
+    copy with a bit flipped, is dropped and the ECU sends nothing."""
+    codec = Codec(key=KEY)
+    node = EcuNode("fixed", CAL, codec=codec, key=KEY)
+    wheel = codec.by_name["WHEEL_SPEEDS"].frame_id
+    frames = _plant_frames()
+    assert node.run_period(frames)
+    _, data = next(f for f in frames if f[0] == wheel)
+    flipped = bytes([data[0] ^ 1]) + data[1:]
+    assert node.receive(wheel, data) == [] and node.receive(wheel, flipped) == []

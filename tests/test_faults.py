@@ -364,3 +364,41 @@ def test_bus_fault_times_count_from_the_brake_after_a_drive():
     link = BusLink((parse_fault("burst:ECU:0.3:0.1"), parse_fault("drop:0.1")), origin=0.5)
     assert [(f.kind, f.start) for f in link.faults] == [("burst", 0.8), ("drop", 0.0)]
     assert link.injector.faults == link.faults
+
+
+def _port_and_plant(faults, key):
+    """An EcuPort (the ECU process's side of the link) with bus faults, and a plant node."""
+    from ecu.node import EcuNode
+    from plant.node import PlantNode
+    from tools.harness.link import EcuPort
+
+    link = BusLink(tuple(parse_fault(s) for s in faults), 0, Codec().db)
+    ecu = EcuNode("fixed", CAL, codec=Codec(key=key), key=key)
+    plant = PlantNode(load_scenario("paper"), "table", 0.005, codec=Codec(key=key), key=key)
+    return EcuPort(ecu, link), link, plant
+
+
+def test_the_ecu_port_closes_a_period_only_on_an_authentic_wheel_speeds():
+    """With bus faults the ECU's period closes at the plant's WHEEL_SPEEDS: a copy with a
+    flipped MAC bit, arriving first, is dropped and closes nothing; the genuine one does."""
+    key = bytes(range(16))
+    port, _, plant = _port_and_plant(["drop:0"], key)
+    frames = plant.outgoing()
+    wheel_id, wheel = frames[-1]
+    assert wheel_id == Codec().by_name["WHEEL_SPEEDS"].frame_id
+    assert all(port.push(*f) == [] for f in frames[:-1])
+    assert port.push(wheel_id, wheel[:-1] + bytes([wheel[-1] ^ 1])) == [] and port.k == 0
+    assert port.push(wheel_id, wheel) and port.k == 1
+
+
+def test_the_ecu_port_does_not_close_a_period_on_the_third_node_s_wheel_speeds():
+    """SecOC off, a spoofer's WHEEL_SPEEDS (a valid CRC, its own counter) goes on the wire
+    ahead of the plant's frames: the period closes only after the third node's frames of it,
+    at the plant's WHEEL_SPEEDS."""
+    port, link, plant = _port_and_plant(["spoof:WHEEL_SPEEDS"], None)
+    wire = link.wire(0)
+    assert [fid for fid, _ in wire] == [Codec().by_name["WHEEL_SPEEDS"].frame_id]
+    assert all(port.push(*f) == [] for f in wire) and port.k == 0
+    frames = plant.outgoing()
+    assert all(port.push(*f) == [] for f in frames[:-1])
+    assert port.push(*frames[-1]) and port.k == 1

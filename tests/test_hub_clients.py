@@ -156,7 +156,10 @@ def test_the_validator(payload, why):
 
 
 @pytest.mark.parametrize("bad", [b"\x01" + bytes(9), frame(0x100, bytes(100), flags=FD | BRS),
-                                 frame(0x123, bytes(8), dlc=15)])
+                                 frame(0x123, bytes(8), dlc=15),
+                                 # these two python-can would carry: only the hub's check stops them
+                                 frame(0x800, bytes(2)), frame(0x100, bytes(12), flags=0)],
+                         ids=["short header", "100 bytes", "dlc 15", "id 0x800", "classic 12 bytes"])
 def test_a_malformed_message_reaches_no_one_and_its_sender_is_disconnected(hub, bad, capfd):
     port = hub.server_port
     rx = listener(port)
@@ -180,6 +183,25 @@ def test_a_malformed_message_reaches_no_one_and_its_sender_is_disconnected(hub, 
     assert err.count("sent a malformed message") == 1 and "client disconnected" in err
 
 
+@pytest.mark.parametrize("fields, why", [
+    (dict(arbitration_id=0x800, is_extended_id=False), "identifier 0x800 out of range"),
+    (dict(arbitration_id=0x800, is_extended_id=True), None),
+    (dict(arbitration_id=0x20000000, is_extended_id=True), "out of range"),
+    (dict(arbitration_id=0x100, is_extended_id=False, data=bytes(12)), "no classic CAN length"),
+    (dict(arbitration_id=0x100, is_extended_id=False, data=bytes(12), is_fd=True), None),
+    (dict(arbitration_id=0x100, is_extended_id=False, data=bytes(13), is_fd=True), "no CAN FD length"),
+])
+def test_the_json_message_validator(fields, why):
+    """hub.message_problem, what stands between a JSON client's can.Message (python-can does not
+    check it) and the bus: an 11-bit identifier on a standard frame, and a classic frame of at
+    most 8 bytes."""
+    problem = hub_module.message_problem(can.Message(**({"data": b"\x01"} | fields)))
+    if why is None:
+        assert problem is None
+    else:
+        assert problem is not None and why in problem
+
+
 def test_a_json_client_cannot_send_an_oversized_or_broken_frame(hub, capfd):
     port = hub.server_port
     rx = listener(port)
@@ -198,6 +220,29 @@ def test_a_json_client_cannot_send_an_oversized_or_broken_frame(hub, capfd):
         other.close()
         close_bus(rx)
     assert capfd.readouterr().err.count("sent a malformed message") == 2
+
+
+@pytest.mark.parametrize("bad", [frame(0x123, bytes(8), dlc=15), frame(0x100, bytes(2), flags=0x40)],
+                         ids=["dlc 15", "unknown flag"])
+def test_a_json_client_s_malformed_binary_frame_reaches_no_one(hub, bad, capfd):
+    """A client of the JSON protocol may still send binary frame messages; they pass the same
+    check (a DLC that is not the data's length, unknown flags: python-can would carry both)
+    and a malformed one disconnects it."""
+    port = hub.server_port
+    rx = listener(port)
+    client = RawClient(port, protocol="can.json.v1")
+    try:
+        wait_for_peers(hub, 2)
+        client.send(frame(0x101, b"\x01\x02"))
+        client.send(bad)
+        assert client.closed_by_hub()
+        got = rx.recv(10)
+        assert (got.arbitration_id, bytes(got.data)) == (0x101, b"\x01\x02")
+        assert rx.recv(0.3) is None
+    finally:
+        client.close()
+        close_bus(rx)
+    assert capfd.readouterr().err.count("sent a malformed message") == 1
 
 
 def test_a_client_that_never_reads_is_disconnected_and_stalls_no_one(hub, monkeypatch, capfd):

@@ -492,3 +492,30 @@ def test_specialised_step_is_the_generic_one(scenario):
         if a.v < 0.1:
             break
     assert k > 100
+
+
+def test_a_valve_command_stream_with_a_second_sender_is_not_applied():
+    """The plant applies a VALVE_CMD only while its receive verdict is valid: two interleaved
+    alive-counter streams on the identifier (a spoofer, SecOC off) make the message suspect,
+    and although the latest command answers this very period the valves are de-energised
+    (counted as a fallback period). The same commands from one sender are applied."""
+    from dbc import e2e
+    from dbc.codec import Codec, authentic_length, data_id
+    from plant.node import PlantNode
+
+    def node_after(counters):
+        node = PlantNode(load_scenario("paper"), "table", 0.005)
+        m = node.codec.by_name["VALVE_CMD"]
+        n = authentic_length(m)
+        values = {s.name: 0 for s in m.signals} | {"DutyDumpFront": 255, "DutyDumpRear": 255}
+        _, payload = Codec().encode("VALVE_CMD", values, scaling=False)
+        for c in counters:  # every one answers period 0, the node's
+            pdu = e2e.protect(data_id(m), bytearray(payload[:n]), c, n)
+            node.receive(m.frame_id, bytes(pdu) + payload[n:])
+        return node
+
+    alone = node_after(range(12))
+    assert alone.valve_inputs().duty_dump == (1.0, 1.0) and alone.fallback_periods == 0
+    spoofed = node_after(c % 15 for k in range(12) for c in (k, k + 7))
+    assert spoofed.rx.by_name["VALVE_CMD"].suspect
+    assert spoofed.valve_inputs().duty_dump == (0.0, 0.0) and spoofed.fallback_periods == 1

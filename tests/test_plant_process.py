@@ -180,3 +180,51 @@ def test_the_closing_check_is_authenticity_and_the_period():
     assert node.closes_period(fid, diag1)
     node.k = 2  # the same frame, a period later: it answers period 1
     assert not node.closes_period(fid, diag1)
+
+
+class PowerUpBus:
+    """The realtime power-up's bus, on a simulated clock: a real EcuNode answers the plant's
+    period-0 frames, but only from the third round on (it boots late), while a forger answers
+    every round at once with an ECU_DIAG of period 0 that has a valid E2E CRC, the next
+    counter and no MAC."""
+
+    def __init__(self) -> None:
+        self.ecu = EcuNode("fixed", CAL, codec=Codec(key=KEY), key=KEY)
+        self.now = 0.0
+        self.rounds = 0
+        self.queue: list = []
+
+    def monotonic(self) -> float:
+        return self.now
+
+    def send(self, msg) -> None:
+        out = self.ecu.receive(can_id(msg), bytes(msg.data))
+        if out:
+            self.rounds += 1
+            self.queue.append(_forged_diag(0, _diag(out)[1], 0))
+            if self.rounds >= 3:
+                self.queue += out
+
+    def recv(self, timeout):
+        if self.queue:
+            return self.queue.pop(0)
+        self.now += timeout  # nothing more this period: the clock runs on to its end
+        return None
+
+
+def test_the_realtime_power_up_ends_only_on_an_authentic_ecu_diag(monkeypatch):
+    """`_power_up` repeats period 0 until the ECU has closed a cycle: a forged ECU_DIAG heard
+    in the first two rounds does not end it, the ECU's own in the third does."""
+    import types
+
+    import plant.__main__ as plant_main
+
+    bus = PowerUpBus()
+    monkeypatch.setattr(plant_main, "time", types.SimpleNamespace(monotonic=bus.monotonic))
+    args = parse(["--mode", "realtime", "--reference", "table", "--reply-timeout", "1"])
+    args.period = 0.005
+    node = make_node(args, Codec(key=KEY), KEY)
+    sent: dict = {}
+    plant_main._power_up(bus, node, bus.recv, sent, args)
+    assert bus.rounds == 3 and sent[ID_WHEEL_SPEEDS] == 3
+    assert node.brake_demand == 1.0  # the driver's demand is back for the stop

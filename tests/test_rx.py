@@ -11,8 +11,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from dbc import e2e, rx
-from dbc.codec import Codec, FastLayout, data_id, load
+from dbc import e2e, rx, secoc
+from dbc.codec import Codec, FastLayout, authentic_length, data_id, load
 
 DB = load()
 
@@ -316,7 +316,8 @@ def test_random_frames_are_never_acted_upon_unchecked(node):
                 slot = v.slots[frame_id]
                 assert len(data) == slot.layout.length
                 if slot.layout.data_id:
-                    assert e2e.crc_ok(slot.layout.data_id, data)
+                    # the CRC covers the authentic PDU: 8, 12 or 20 bytes by message
+                    assert e2e.crc_ok(slot.layout.data_id, data, slot.layout.authentic)
                     assert e2e.counter_of(data) < e2e.COUNTER_MODULO
                 out = [0] * len(slot.raw)
                 layouts[frame_id].decode_into(data, out)
@@ -384,3 +385,55 @@ class TestCounterWindow:
                 assert self.v.feed(self.m.frame_id, self.frame(k % 15), t) == rx.REPEATED
             assert self.v.valid("WHEEL_SPEEDS", t)
         assert self.v.counts[rx.SUSPECT] == 0 and self.v.counts[rx.REPEATED] == 67
+
+
+class TestPeek:
+    """RxValidator.peek, what a node asks of the frame that closes a lockstep period before it
+    receives it: the authenticity checks of feed (DLC, SecOC freshness and MAC, E2E CRC), and
+    nothing counted or changed."""
+
+    KEY = bytes(range(16))
+
+    def setup_method(self) -> None:
+        self.m = DB.get_message_by_name("WHEEL_SPEEDS")
+        self.n = authentic_length(self.m)
+        self.protector = secoc.Protector(self.KEY)
+        self.v = rx.RxValidator(DB, "ECU", secoc.Verifier(self.KEY))
+
+    def frame(self, counter: int, crc_flip: int = 0) -> bytes:
+        """A secured WHEEL_SPEEDS (front speed 1234); crc_flip spoils its CRC under a valid MAC."""
+        values = {s.name: 0 for s in self.m.signals} | {"WheelSpeedFront": 1234}
+        _, payload = Codec(DB).encode("WHEEL_SPEEDS", values, scaling=False)
+        pdu = e2e.protect(data_id(self.m), bytearray(payload[:self.n]), counter, self.n)
+        pdu[0] ^= crc_flip
+        return self.protector.protect(data_id(self.m), bytes(pdu))
+
+    def front_speed(self, raw: list) -> int:
+        return raw[self.v.by_name["WHEEL_SPEEDS"].index["WheelSpeedFront"]]
+
+    def test_a_genuine_frame_gives_its_values_and_spends_nothing(self):
+        f = self.frame(0)
+        raw = self.v.peek(self.m.frame_id, f)
+        assert raw is not None and self.front_speed(raw) == 1234
+        assert self.v.peek(self.m.frame_id, f) == raw  # its freshness was not spent
+        assert not any(self.v.counts.values())
+        assert self.v.feed(self.m.frame_id, f, 0.005) == e2e.OK
+        assert self.v.peek(self.m.frame_id, f) is None  # received: now it is a replay
+
+    def test_a_wrong_mac_gives_none(self):
+        f = self.frame(0)
+        assert self.v.peek(self.m.frame_id, f[:-1] + bytes([f[-1] ^ 0x80])) is None
+
+    def test_a_wrong_crc_under_a_valid_mac_gives_none(self):
+        f = self.frame(0, crc_flip=1)
+        assert self.v.peek(self.m.frame_id, f) is None
+        assert self.v.feed(self.m.frame_id, f, 0.005) == rx.CRC  # SecOC passed it: the CRC is what failed
+
+    @pytest.mark.parametrize("cut", [slice(0, 8), slice(0, 19), slice(0, 21)])
+    def test_without_secoc_a_frame_of_another_length_gives_none(self, cut):
+        """The authentic PDU alone, a byte short, or a byte long (zero appended): the CRC of
+        bytes 0..7 holds in each, so only the DLC check refuses them."""
+        f = self.frame(0) + bytes(1)
+        plain = rx.RxValidator(DB, "ECU")
+        assert plain.peek(self.m.frame_id, f[:20]) is not None
+        assert plain.peek(self.m.frame_id, f[cut]) is None

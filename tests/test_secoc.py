@@ -170,6 +170,20 @@ def test_replay_of_an_accepted_frame_fails_freshness(profile):
     assert rx.counts[secoc.FRESHNESS] == 3 and rx.accepted == 1
 
 
+def test_check_is_a_dry_run_of_verify():
+    """Verifier.check answers what verify would, and changes nothing: a frame checked twice is
+    OK twice, a broken one is AUTH but not counted, and verify then still accepts the frame
+    once (its freshness was not spent by the checks)."""
+    tx, rx = pair()
+    f = tx.protect(DATA_ID, PAYLOAD)
+    broken = f[:-1] + bytes([f[-1] ^ 1])
+    assert [rx.check(DATA_ID, f) for _ in range(2)] == [secoc.OK] * 2
+    assert rx.check(DATA_ID, broken) == secoc.AUTH
+    assert rx.counts == {secoc.AUTH: 0, secoc.FRESHNESS: 0} and rx.accepted == 0
+    assert rx.verify(DATA_ID, f) == secoc.OK
+    assert rx.check(DATA_ID, f) == secoc.FRESHNESS and rx.accepted == 1
+
+
 def test_freshness_is_checked_before_any_cmac(monkeypatch):
     """A replay flood costs no CMAC: the window check rejects it first."""
     tx, rx = pair()

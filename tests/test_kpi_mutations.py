@@ -17,5 +17,5 @@ def test_a_sample_exactly_at_stop_speed_is_not_the_stop():
     x = np.array([0.0, 0.01, 0.015, 0.0155, 0.0156])
     assert stop_index(v) == 3
     slip = np.zeros((5, 2))
-    k = kpis(t, v, x, slip, slip, np.ones(5, dtype=bool), (0.0,), 1.0)
+    k = kpis(t, v, x, slip, slip, np.ones(5, dtype=bool), (0.0,))
     assert k["stopping_time_s"] == pytest.approx(t[3]) and k["stopping_distance_m"] == x[3]

@@ -131,7 +131,8 @@ class PlantNode:
         # the instants (s) the front wheel met a new patch of a road in space (segment_starts)
         self.surface_changes: list[float] = []
         self.demand = 1.0  # full braking from t = 0 (the paper's scenario)
-        self.brake_demand = 0.0 if self.cruising else self.demand
+        self.pedal_rise = scenario.pedal_rise  # s from 0 to `demand` (0: a step)
+        self.brake_demand = 0.0 if self.cruising else self._demand_at(self.out.t)
         self.rows: list[tuple] = []
         self.fallback_periods = 0
         self.valve_commands = 0  # VALVE_CMD frames accepted (0 at the end: the ECU never answered)
@@ -163,6 +164,13 @@ class PlantNode:
         self._last_indices = None  # the patch under each wheel last period (a road in space)
         self._diag_id = self.codec.by_name["ECU_DIAG"].frame_id
         self._answers_index = self.rx.by_name["ECU_DIAG"].index["AnswersPeriod"]
+
+    def _demand_at(self, t: float) -> float:
+        """The driver's demand in the period from t: `demand` after the pedal's rise, on the
+        way a ramp taken at the period's midpoint (the supply is held within a period)."""
+        if self.pedal_rise <= 0.0:
+            return self.demand
+        return self.demand * min(1.0, max(0.0, t + 0.5 * self.period) / self.pedal_rise)
 
     def _before_brake(self, t: float) -> bool:
         """Whether time t is a period of the drive before the stop (t < 0, to half a period)."""
@@ -351,6 +359,8 @@ class PlantNode:
             self._cruise()
         else:
             self.state, self.out = self.plant.step(self.state, inputs)
+            if self.pedal_rise > 0.0:
+                self.brake_demand = self._demand_at(self.out.t)
         self.sensors.advance(o.t, o.omega, self.out.omega, o.v, self.out.v)
         self.k += 1
         if not cruising and self.out.v < STOP_SPEED:
@@ -364,7 +374,7 @@ class PlantNode:
         t, x = s.t + self.period, s.x + s.v * self.period
         if not self._before_brake(t):  # the brake application: the stop's t = 0, x = 0
             t, x = 0.0, 0.0
-            self.brake_demand = self.demand
+            self.brake_demand = self._demand_at(0.0)
         self.state = replace(s, t=t, x=x)
         self.out = self._outputs(self.state)
 

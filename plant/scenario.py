@@ -46,7 +46,8 @@ SENSOR_KEYS: dict[str, tuple[str, float, tuple[float, float], bool]] = {
     "pitch_time_constant_s": ("pitch_time_constant", 1.0, (0.0, 2.0), False),
     "seed": ("seed", 1, (0, 2**31 - 1), True),
 }
-_TOP_KEYS = ("name", "v0", "mass_kg", "cruise_s", *VEHICLE_KEYS, "sensors", "segment", "patch")
+_TOP_KEYS = ("name", "v0", "mass_kg", "cruise_s", "pedal_rise_ms", *VEHICLE_KEYS, "sensors",
+             "segment", "patch")
 _SURFACE_KEYS = ("surface", "mu0", "png", "locked_ratio", "optimal_slip")
 _SEGMENT_KEYS = (*_SURFACE_KEYS, "duration")
 _PATCH_KEYS = ("from_m", "side", *_SURFACE_KEYS)
@@ -55,6 +56,7 @@ _V0_MAX = 70.0  # m/s
 _MASS_RANGE = (300.0, 5000.0)  # kg
 _MU0_MAX = 2.0
 CRUISE_RANGE = (0.0, 60.0)  # s, of the `cruise_s` key
+PEDAL_RISE_RANGE = (0.0, 1000.0)  # ms, of the `pedal_rise_ms` key
 
 
 class ScenarioError(ValueError):
@@ -96,6 +98,9 @@ class Scenario:
     # trace starts at t = -cruise): the wheels roll free and the accelerometer reads the grade
     cruise: float = 0.0
     patches: tuple[Patch, ...] = ()  # a road in space ([[patch]]); then no segments
+    # s the driver's demand takes to rise from 0 to full at the brake application (0: a step,
+    # the paper's master cylinder; pedal_rise_ms)
+    pedal_rise: float = 0.0
 
     def sensor_params(self) -> SensorParams:
         """The sensors of this run: the defaults with this scenario's [sensors] keys."""
@@ -255,6 +260,10 @@ def parse_scenario(data: dict, source: str) -> Scenario:
     lo, hi = CRUISE_RANGE
     if not lo <= cruise <= hi:
         raise _fail(source, "cruise_s", f"must be in [{lo:g}, {hi:g}], got {cruise!r}")
+    pedal = _number(data.get("pedal_rise_ms", 0.0), "pedal_rise_ms", source)
+    lo, hi = PEDAL_RISE_RANGE
+    if not lo <= pedal <= hi:
+        raise _fail(source, "pedal_rise_ms", f"must be in [{lo:g}, {hi:g}], got {pedal!r}")
     mass = _number(data.get("mass_kg", DEFAULT_PARAMS.mass_kg), "mass_kg", source)
     lo, hi = _MASS_RANGE
     if not lo <= mass <= hi:
@@ -294,13 +303,15 @@ def parse_scenario(data: dict, source: str) -> Scenario:
             if patches[i].from_m <= patches[i - 1].from_m:
                 raise _fail(source, f"patch[{i}].from_m", "must be greater than the patch "
                             f"before's ({patches[i - 1].from_m:g} m), got {patches[i].from_m!r}")
-        return Scenario(name, v0, mass, (), tuple(vehicle), tuple(sensors), cruise, patches)
+        return Scenario(name, v0, mass, (), tuple(vehicle), tuple(sensors), cruise, patches,
+                        pedal / 1000.0)
     tables = data["segment"]
     if not isinstance(tables, list) or not tables:
         raise _fail(source, "segment", "must be a non-empty list of [[segment]] tables")
     n = len(tables)
     segments = tuple(_segment(t, i, i == n - 1, source) for i, t in enumerate(tables))
-    return Scenario(name, v0, mass, segments, tuple(vehicle), tuple(sensors), cruise)
+    return Scenario(name, v0, mass, segments, tuple(vehicle), tuple(sensors), cruise,
+                    pedal_rise=pedal / 1000.0)
 
 
 def _builtin_dir():

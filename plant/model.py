@@ -81,7 +81,7 @@ class Plant:
         self._free = (None,) * len(self.wheels)  # no prescribed slip on any wheel
         # hot-path copies of the parameters used by _rhs
         self._radius, self._inertia = params.wheel_radius, params.wheel_inertia
-        self._brake_gain, self._release = params.brake_gain, params.release_pressure
+        self._brake_gains, self._release = params.brake_gains, params.release_pressure
         # gravity along the road (0.0 on a level road: the sums below are then unchanged)
         self._grade_accel = GRAVITY * math.sin(math.atan(params.grade))
         self._history = max(1, hydraulics.history_length(
@@ -144,6 +144,7 @@ class Plant:
         fixed = self._free if fixed is None else fixed
         r, inertia, floor = self._radius, self._inertia, SLIP_SPEED_FLOOR
         brake_torque, forces = self.params.brake_torque, self._forces
+        wheels = tuple(range(len(self.wheels)))
 
         def rhs(v, omega, pressure):
             v_slip = v if v > floor else floor  # slip_of
@@ -151,8 +152,8 @@ class Plant:
             _, long_force, accel = forces(surfs, v, slips)
             # (15): I dw/dt = F_x R - K_b max(P - P_release, 0) (docs/ASSUMPTIONS.md)
             return (0.0 if v <= 0.0 else accel,
-                    tuple(0.0 if s is not None else (f * r - brake_torque(p)) / inertia
-                          for f, p, s in zip(long_force, pressure, fixed)))
+                    tuple(0.0 if s is not None else (f * r - brake_torque(p, i)) / inertia
+                          for f, p, s, i in zip(long_force, pressure, fixed, wheels)))
 
         return rhs
 
@@ -181,7 +182,7 @@ class Plant:
         cs, cs4 = STIFFNESS_PER_LOAD, 4.0 * STIFFNESS_PER_LOAD  # 4.0 * C * s is (4.0 * C) * s
         cg, hw, b_r, wb = self._cg, self._half_weight, self._b_r, self._wheelbase
         apf, grade = self._accel_per_force, self._grade_accel
-        kb, p_rel, inertia = self._brake_gain, self._release, self._inertia
+        (kb_f, kb_r), p_rel, inertia = self._brake_gains, self._release, self._inertia
         exp, copysign = math.exp, math.copysign
         def rhs(v, w_f, w_r, p_f, p_r):
             v_slip = v if v > floor else floor  # slip_of
@@ -228,12 +229,12 @@ class Plant:
             # (15): I dw/dt = F_x R - K_b max(P - P_release, 0): the pads bear only above
             # the release point (docs/ASSUMPTIONS.md); a stopped wheel is held by static friction
             if free_f:
-                dw_f = ((f_f * r - kb * (p_f - p_rel)) / inertia if p_f > p_rel
+                dw_f = ((f_f * r - kb_f * (p_f - p_rel)) / inertia if p_f > p_rel
                         else f_f * r / inertia)  # x - 0.0 is x
             else:
                 dw_f = 0.0
             if free_r:
-                dw_r = ((f_r * r - kb * (p_r - p_rel)) / inertia if p_r > p_rel
+                dw_r = ((f_r * r - kb_r * (p_r - p_rel)) / inertia if p_r > p_rel
                         else f_r * r / inertia)
             else:
                 dw_r = 0.0

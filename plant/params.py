@@ -23,7 +23,9 @@ class VehicleParams:
     cg_height: float = 0.5  # m, h: not given in the paper
     wheel_radius: float = 0.3  # m, R: not given in the paper
     wheel_inertia: float = 3.0  # kg m^2, I, Table 1
-    brake_gain: float = 15.0 / BAR  # N m / Pa, K_b of (12): 15 N m/bar per wheel
+    brake_gain: float = 15.0 / BAR  # N m / Pa, K_b of (12): 15 N m/bar per wheel (the front's)
+    # the rear wheel's K_b over the front's: 1 in the paper; a car's brakes are front-biased
+    rear_brake_ratio: float = 1.0
     supply_pressure: float = 150.0 * BAR  # Pa, P_p: master cylinder at full braking
     reservoir_pressure: float = 5.0 * KGF_PER_CM2  # Pa, P_low: low-pressure accumulator
     # Pa: the pads bear only above this pressure; brake torque K_b max(P - P_release, 0)
@@ -59,9 +61,15 @@ class VehicleParams:
         """Lumped orifice gain of the dump path: the build gain times A_2/A_1."""
         return self.build_gain * self.dump_to_build_area
 
-    def brake_torque(self, pressure: float) -> float:
-        """Brake torque (N m) of one wheel: K_b max(P - P_release, 0), eq. (12)/(15) with a release point."""
-        return self.brake_gain * max(pressure - self.release_pressure, 0.0)
+    @property
+    def brake_gains(self) -> tuple[float, float]:
+        """K_b of the front and the rear wheel, N m / Pa."""
+        return self.brake_gain, self.brake_gain * self.rear_brake_ratio
+
+    def brake_torque(self, pressure: float, wheel: int = 0) -> float:
+        """Brake torque (N m) of one wheel (0 front, 1 rear): K_b max(P - P_release, 0), eq.
+        (12)/(15) with a release point."""
+        return self.brake_gains[wheel] * max(pressure - self.release_pressure, 0.0)
 
     def with_mass(self, mass_kg: float) -> "VehicleParams":
         """These parameters with another vehicle mass (kg)."""
@@ -69,3 +77,11 @@ class VehicleParams:
 
 
 DEFAULT_PARAMS = VehicleParams()
+#: A compact car (docs/ASSUMPTIONS.md, "Cars"): 1,350 kg, wheelbase 2.65 m with 60 % of the
+#: static load on the front axle, centre of gravity 0.53 m high, 205/55 R16 wheels of 0.31 m
+#: and 1.0 kg m^2, front-biased brakes (the rear's gain half the front's) that lock the front
+#: wheel on dry at about 100 bar; the paper's modulator and supply.
+COMPACT = VehicleParams(mass_kg=1350.0, a_f=1.06, b_r=1.59, cg_height=0.53, wheel_radius=0.31,
+                        wheel_inertia=1.0, brake_gain=14.5 / BAR, rear_brake_ratio=0.5)
+#: The cars a scenario's `car` key names.
+CARS = {"paper": DEFAULT_PARAMS, "compact": COMPACT}

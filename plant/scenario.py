@@ -16,7 +16,7 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
-from plant.params import BAR, DEFAULT_PARAMS, GRAVITY, VehicleParams
+from plant.params import BAR, CARS, GRAVITY, VehicleParams
 from plant.sensors import DEFAULT_SENSORS, SensorParams
 from plant.road import SIDES, Road, SpatialRoad
 from plant.surfaces import DEFAULT_LOCKED_RATIO, SURFACES, Surface
@@ -30,6 +30,7 @@ VEHICLE_KEYS: dict[str, tuple[str, float, tuple[float, float]]] = {
     "build_valve_delay_ms": ("build_valve_delay", 1.0e-3, (0.0, 10.0)),
     "dump_valve_delay_ms": ("dump_valve_delay", 1.0e-3, (0.0, 10.0)),
     "grade_percent": ("grade", 1.0e-2, (-15.0, 15.0)),
+    "rear_brake_ratio": ("rear_brake_ratio", 1.0, (0.2, 1.5)),
 }
 #: Keys of the optional [sensors] table: (SensorParams field, scale from the key's unit to SI,
 #: range in the key's unit, whole number?).  docs/ASSUMPTIONS.md ("Sensors").
@@ -46,7 +47,7 @@ SENSOR_KEYS: dict[str, tuple[str, float, tuple[float, float], bool]] = {
     "pitch_time_constant_s": ("pitch_time_constant", 1.0, (0.0, 2.0), False),
     "seed": ("seed", 1, (0, 2**31 - 1), True),
 }
-_TOP_KEYS = ("name", "v0", "mass_kg", "cruise_s", "pedal_rise_ms", *VEHICLE_KEYS, "sensors",
+_TOP_KEYS = ("name", "v0", "car", "mass_kg", "cruise_s", "pedal_rise_ms", *VEHICLE_KEYS, "sensors",
              "segment", "patch")
 _SURFACE_KEYS = ("surface", "mu0", "png", "locked_ratio", "optimal_slip")
 _SEGMENT_KEYS = (*_SURFACE_KEYS, "duration")
@@ -101,14 +102,15 @@ class Scenario:
     # s the driver's demand takes to rise from 0 to full at the brake application (0: a step,
     # the paper's master cylinder; pedal_rise_ms)
     pedal_rise: float = 0.0
+    car: str = "paper"  # plant/params.py CARS: the vehicle the keys above modify
 
     def sensor_params(self) -> SensorParams:
         """The sensors of this run: the defaults with this scenario's [sensors] keys."""
         return replace(DEFAULT_SENSORS, **dict(self.sensors))
 
     def vehicle_params(self) -> VehicleParams:
-        """The plant's parameters: the defaults with this scenario's mass and vehicle keys."""
-        return replace(DEFAULT_PARAMS.with_mass(self.mass_kg), **dict(self.vehicle))
+        """The plant's parameters: the scenario's car with its mass and vehicle keys."""
+        return replace(CARS[self.car].with_mass(self.mass_kg), **dict(self.vehicle))
 
     def road(self) -> Road | SpatialRoad:
         """The road of this scenario: its time schedule, or its patches laid out in space."""
@@ -264,7 +266,10 @@ def parse_scenario(data: dict, source: str) -> Scenario:
     lo, hi = PEDAL_RISE_RANGE
     if not lo <= pedal <= hi:
         raise _fail(source, "pedal_rise_ms", f"must be in [{lo:g}, {hi:g}], got {pedal!r}")
-    mass = _number(data.get("mass_kg", DEFAULT_PARAMS.mass_kg), "mass_kg", source)
+    car = data.get("car", "paper")
+    if not isinstance(car, str) or car not in CARS:
+        raise _fail(source, "car", f"unknown car {car!r} (valid: {', '.join(CARS)})")
+    mass = _number(data.get("mass_kg", CARS[car].mass_kg), "mass_kg", source)
     lo, hi = _MASS_RANGE
     if not lo <= mass <= hi:
         raise _fail(source, "mass_kg", f"must be in [{lo:g}, {hi:g}], got {mass!r}")
@@ -304,14 +309,14 @@ def parse_scenario(data: dict, source: str) -> Scenario:
                 raise _fail(source, f"patch[{i}].from_m", "must be greater than the patch "
                             f"before's ({patches[i - 1].from_m:g} m), got {patches[i].from_m!r}")
         return Scenario(name, v0, mass, (), tuple(vehicle), tuple(sensors), cruise, patches,
-                        pedal / 1000.0)
+                        pedal / 1000.0, car)
     tables = data["segment"]
     if not isinstance(tables, list) or not tables:
         raise _fail(source, "segment", "must be a non-empty list of [[segment]] tables")
     n = len(tables)
     segments = tuple(_segment(t, i, i == n - 1, source) for i, t in enumerate(tables))
     return Scenario(name, v0, mass, segments, tuple(vehicle), tuple(sensors), cruise,
-                    pedal_rise=pedal / 1000.0)
+                    pedal_rise=pedal / 1000.0, car=car)
 
 
 def _builtin_dir():

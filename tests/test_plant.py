@@ -235,7 +235,7 @@ def _reference_run(plant, v0, slip0, slip1, p0, periods, n_fine=4000):
         x, v, w1 = y
         lam1 = slip1 if slip1 is not None else slip_of(v, w1, r)
         _, (_, f_r), accel = plant.forces(0.0, v, (slip0, lam1))
-        dw1 = 0.0 if slip1 is not None else (f_r * r - prm.brake_torque(pressure(t))) / prm.wheel_inertia
+        dw1 = 0.0 if slip1 is not None else (f_r * r - prm.brake_torque(pressure(t), 1)) / prm.wheel_inertia
         return np.array([v, accel if v > 0.0 else 0.0, dw1])
 
     y = np.array([0.0, v0, v0 / r])
@@ -445,7 +445,7 @@ def test_integrators_rhs_is_the_forces_and_eq15(surface, v, w_f, w_r, p_f, p_r, 
     (n_f, n_r), (f_f, f_r), acc = plant.forces(0.0, v, lam)
     assert accel == (0.0 if v <= 0.0 else acc)
     assert dw_f == (f_f * r - prm.brake_torque(p_f)) / prm.wheel_inertia
-    assert dw_r == (f_r * r - prm.brake_torque(p_r)) / prm.wheel_inertia
+    assert dw_r == (f_r * r - prm.brake_torque(p_r, 1)) / prm.wheel_inertia
     held = plant._rhs((SURFACES[surface],) * 2, (0.2, None))(v, w_f, w_r, p_f, p_r)
     assert held[1] == 0.0
     assert held[0] == (0.0 if v <= 0.0 else plant.forces(0.0, v, (0.2, lam[1]))[2])
@@ -458,14 +458,15 @@ prescribed = st.one_of(st.none(), st.sampled_from([0.0, 1.0, 0.2]), st.floats(-1
 @given(st.sampled_from(sorted(SURFACES)), st.floats(0.0, 60.0), st.floats(0.0, 250.0),
        st.floats(0.0, 250.0), st.floats(0.0, 2e7), st.floats(0.0, 2e7), masses,
        st.sampled_from([0.0, 0.08, -0.05]), prescribed, prescribed,
-       st.sampled_from(sorted(SURFACES)))
+       st.sampled_from(sorted(SURFACES)), st.sampled_from([1.0, 0.5]))
 def test_specialised_rhs_is_the_generic_one(surface, v, w_f, w_r, p_f, p_r, mass, grade,
-                                            fix_f, fix_r, rear):
+                                            fix_f, fix_r, rear, rear_brake_ratio):
     """The half car's inlined two-wheel right-hand side (Plant._rhs) gives exactly the floats
     of the generic one written over the wheels (Plant.wheel_rhs), prescribed wheels included,
     and a surface of its own under each wheel (a road laid out in space)."""
     from dataclasses import replace
-    plant = one_surface_plant(surface, replace(DEFAULT_PARAMS.with_mass(mass), grade=grade))
+    plant = one_surface_plant(surface, replace(DEFAULT_PARAMS.with_mass(mass), grade=grade,
+                                               rear_brake_ratio=rear_brake_ratio))
     surf = (SURFACES[surface], SURFACES[rear])
     fixed = None if fix_f is None and fix_r is None else (fix_f, fix_r)
     accel, dw_f, dw_r = plant._rhs(surf, fixed)(v, w_f, w_r, p_f, p_r)

@@ -21,8 +21,8 @@ def lock_pressures(surface_name: str, speed: float, p: VehicleParams = DEFAULT_P
     phi = s.force_ratio(lam, speed)
     n_f = p.half_weight * (p.b_r + p.cg_height * phi) / p.wheelbase
     n_r = p.half_weight - n_f
-    return tuple((n * phi * p.wheel_radius / p.brake_gain + p.release_pressure) / BAR
-                 for n in (n_f, n_r))
+    return tuple((n * phi * p.wheel_radius / kb + p.release_pressure) / BAR
+                 for n, kb in zip((n_f, n_r), p.brake_gains))
 
 
 def report() -> dict:

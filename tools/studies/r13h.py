@@ -284,7 +284,7 @@ def _lock_demand_guess(surface: str, axle: int, prm: VehicleParams) -> float:
     static load: the test engineer's first step, bracketed by bisection afterwards."""
     ax = Axles.of(prm)
     load = ax.f_front if axle == 0 else ax.f_rear
-    p = SURFACES[surface].mu0 * load * prm.wheel_radius / prm.brake_gain + prm.release_pressure
+    p = SURFACES[surface].mu0 * load * prm.wheel_radius / prm.brake_gains[axle] + prm.release_pressure
     return min(1.0, (p - prm.reservoir_pressure) / (prm.supply_pressure - prm.reservoir_pressure))
 
 

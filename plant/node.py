@@ -47,6 +47,8 @@ from plant.scenario import Scenario
 from plant.sensors import Sensors
 from plant.vehicle import PlantInputs, released
 
+#: Where in its period the pedal's ramp is sampled for the period's held supply: the midpoint.
+RAMP_SAMPLE = 0.5
 #: The columns of PlantNode.rows (SI: s, m/s, m, rad/s, -, Pa/s, Pa; duties 0..1).
 #: u, theta_norm and observer_error are the ECU's ECU_CTRL_* values (every second period),
 #: held from the last frame; theta_norm and observer_error are NaN before the first one
@@ -170,7 +172,7 @@ class PlantNode:
         way a ramp taken at the period's midpoint (the supply is held within a period)."""
         if self.pedal_rise <= 0.0:
             return self.demand
-        return self.demand * min(1.0, max(0.0, t + 0.5 * self.period) / self.pedal_rise)
+        return self.demand * min(1.0, max(0.0, t + RAMP_SAMPLE * self.period) / self.pedal_rise)
 
     def _before_brake(self, t: float) -> bool:
         """Whether time t is a period of the drive before the stop (t < 0, to half a period)."""

@@ -108,21 +108,13 @@ class RxValidator:
                 return NOT_FOR_US
             self.counts[UNKNOWN] += 1
             return UNKNOWN
-        if len(data) != slot.layout.length:
-            self.counts[DLC] += 1
-            return DLC
-        if slot.layout.secured:
-            if self.verifier is not None:  # SecOC before E2E: a forgery never reaches its state
-                verdict = self.verifier.verify(slot.layout.data_id, data)
-                if verdict != secoc.OK:
-                    self.counts[verdict] += 1
-                    slot.secoc_failures[verdict] += 1
-                    return verdict
-            data = data[:slot.layout.authentic]
+        reason, data = self._authentic(slot, data, dry=False)
+        if reason is not None:
+            self.counts[reason] += 1
+            if reason in secoc.REASONS:
+                slot.secoc_failures[reason] += 1
+            return reason
         if slot.layout.data_id:
-            if not e2e.crc_ok(slot.layout.data_id, data, slot.layout.authentic):
-                self.counts[CRC] += 1
-                return CRC
             status = e2e.counter_status(slot.last_counter, e2e.counter_of(data))
             if slot.note_counter(status in (e2e.REPEATED, e2e.WRONGSEQUENCE)):
                 self.counts[SUSPECT] += 1
@@ -151,18 +143,32 @@ class RxValidator:
         no state changes. For a frame a node acts on before its turn to be received: the
         frame that closes a lockstep period. The alive counter is left to `feed`."""
         slot = self.slots.get(frame_id)
-        if slot is None or len(data) != slot.layout.length:
+        if slot is None:
             return None
-        if slot.layout.secured:
-            if self.verifier is not None and (
-                    self.verifier.check(slot.layout.data_id, data) != secoc.OK):
-                return None
-            data = data[:slot.layout.authentic]
-        if slot.layout.data_id and not e2e.crc_ok(slot.layout.data_id, data, slot.layout.authentic):
+        reason, data = self._authentic(slot, data, dry=True)
+        if reason is not None:
             return None
         raw = [0] * len(slot.layout.names)
         slot.layout.decode_into(data, raw)
         return raw
+
+    def _authentic(self, slot: _Slot, data: bytes, dry: bool) -> tuple[str | None, bytes | None]:
+        """(None, the authentic PDU) of a frame that passes the DLC, SecOC (before E2E: a
+        forgery never reaches the E2E state) and the E2E CRC, else (the reason, None); nothing
+        counted here. `dry`: SecOC asked without advancing its freshness (`peek`)."""
+        layout = slot.layout
+        if len(data) != layout.length:
+            return DLC, None
+        if layout.secured:
+            if self.verifier is not None:
+                check = self.verifier.check if dry else self.verifier.verify
+                verdict = check(layout.data_id, data)
+                if verdict != secoc.OK:
+                    return verdict, None
+            data = data[:layout.authentic]
+        if layout.data_id and not e2e.crc_ok(layout.data_id, data, layout.authentic):
+            return CRC, None
+        return None, data
 
     def valid(self, name: str, now: float) -> bool:
         """The one verdict per input: a good frame within TIMEOUT_PERIODS periods, and no

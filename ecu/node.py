@@ -131,11 +131,11 @@ class EcuNode:
         self.plant_period = -1
         self._demand_slot = self.rx.by_name["BRAKE_DEMAND"]
         self._demand_accepted = 0
-        self.period_modulo = message_signals("BRAKE_DEMAND", self.codec.db)["PlantPeriod"].raw_max + 1
+        demand = message_signals("BRAKE_DEMAND", self.codec.db)
+        self.period_modulo = demand["PlantPeriod"].raw_max + 1
         # the calibration's period against the plant's (BRAKE_DEMAND.PlantPeriodUs): a plant of
         # another period is not regulated (ECU_DIAG.PeriodMismatch); its period, us, once seen
-        self.period_us = message_signals("BRAKE_DEMAND", self.codec.db)["PlantPeriodUs"].to_raw_si(
-            cal.period)
+        self.period_us = demand["PlantPeriodUs"].to_raw_si(cal.period)
         self.plant_period_us: int | None = None
 
     def theta_si(self) -> list | None:

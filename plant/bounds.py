@@ -46,6 +46,9 @@ class Bound(Protocol):
     def mode(self, v: float) -> int:
         """The mode recorded for this period while braking: 1 regulating, 0 not."""
 
+    # A bound that plans on the plant's own model (the oracle) says `needs_plant = True` and
+    # gives its inputs by plan(plant, state, out, brake_demand) instead (plant/node.py command).
+
 
 class TrackOnReach:
     """Each wheel follows y_m exactly from the first period its slip reaches it (at the start

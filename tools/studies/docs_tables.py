@@ -29,7 +29,7 @@ from typing import Callable
 import dbc
 from plant.scenario import BUILTIN_NAMES, load_scenario
 from tools.analysis import params_report, timing
-from tools.analysis.kpi import pressure_cycle_rate
+from tools.analysis.kpi import pressure_cycle_rate, trace_kpis
 from tools.analysis.report import kpi_table, run_kpis
 from tools.harness.faults import registry as fault_registry
 from tools.harness.closedloop import RunConfig, run
@@ -109,8 +109,7 @@ class Runs:
         out = []
         for name in ORACLE_SCENARIOS:
             sc = load_scenario(name)
-            out.append((name, {c: run_kpis(run(RunConfig(sc, c, "optimizer")),
-                                           RunConfig(sc, c, "optimizer"), False)
+            out.append((name, {c: trace_kpis(run(RunConfig(sc, c, "optimizer")))
                                ["stopping_distance_m"] for c in ORACLE_CONTROLLERS}))
         return out
 

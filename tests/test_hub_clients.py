@@ -245,6 +245,28 @@ def test_a_json_client_s_malformed_binary_frame_reaches_no_one(hub, bad, capfd):
     assert capfd.readouterr().err.count("sent a malformed message") == 1
 
 
+def test_a_write_to_a_client_that_has_gone_ends_it_without_raising(hub):
+    """A client that resets its connection while the hub writes to it (a bad client the hub
+    is closing, or one that crashed): the write neither raises into the relay nor blocks; the
+    client is cut off, as the writer thread does for it. (Before: BrokenPipeError out of the
+    hub's close frame, a traceback in its log.)"""
+    client = RawClient(hub.server_port)
+    wait_for_peers(hub, 1)
+    peer = shrink_hub_side(hub, client)
+    client.sock.setsockopt(socket.SOL_SOCKET, socket.SO_LINGER, struct.pack("ii", 1, 0))
+    client.sock.close()  # an RST: the next sends on the hub's side fail
+    assert until(lambda: _send_fails(peer))
+    peer.send_frames([bytes(20)])
+    peer.close(1011, "bad client")
+    assert peer.cut_off and peer.closed
+
+
+def _send_fails(peer) -> bool:
+    """One write to `peer`; True once the hub has found the client gone (no exception)."""
+    peer.send_frames([bytes(20)])
+    return peer.cut_off
+
+
 def test_a_client_that_never_reads_is_disconnected_and_stalls_no_one(hub, monkeypatch, capfd):
     """A tiny receive window and a small queue bound, so that the stall shows in a short test;
     the relay to the reading client goes on meanwhile, every frame in order."""

@@ -196,6 +196,9 @@ def relay_protocol():
                         n = self.socket.send(out, socket.MSG_DONTWAIT)
                     except (BlockingIOError, InterruptedError):
                         n = 0
+                    except (OSError, ValueError):  # the client has gone (as in _drain)
+                        self.cut_off = True
+                        return
                     if n == len(out):
                         return
                     out = out[n:]

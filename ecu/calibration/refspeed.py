@@ -96,6 +96,16 @@ class RefSpeedCalibration:
     probe_margin: float = param(0.02, "m/s", "a rise counts above this (the reading's noise)",
                                 _PROBE, low=0.0)
     probe_max_len: float = positive(0.3, "s", "a wheel still rising then: no anchor", _PROBE)
+    # false: the window tracks the probed wheel's highest reading and anchors on it; a light
+    # wheel on a relaxing tyre spins up past the car (by 0.3-0.5 m/s on snow), so the highest
+    # reading is the overshoot, the settled wheel stays below it by more than the margin and
+    # the window times out, the overshoot having lifted the reference meanwhile (0.1-0.3 m/s
+    # high at the end of a stop on snow). true: the wheel is still once its reading moves as
+    # the car's prediction does, the anchor is its latest reading, and the probed wheel does
+    # not lift the reference while its window is open
+    probe_settled: bool = param(
+        False, "bool", "the probe anchors on the settled reading (true) or the highest one "
+        "(false)", _PROBE)
     # a free wheel on a decelerating car runs ahead of it by I a / (R^2 C_s): 0.5 % at 5 m/s^2
     probe_tol: float = param(0.01, "1", "an anchor is this good: a drift beyond it is learnt",
                              _PROBE, low=0.0, high=1.0)
@@ -124,7 +134,7 @@ DEFAULT_REFSPEED = RefSpeedCalibration()
 #: 0.1 m/s anchored low enough to end the ABS at 3.3 m/s on jump-dry-ice; docs/ASSUMPTIONS.md,
 #: "Controller on the realistic car").
 COMPACT_REFSPEED = replace(DEFAULT_REFSPEED, probe_margin=0.07, probe_gap=2.0,
-                           rise_from_prediction=True)
+                           rise_from_prediction=True, probe_settled=True)
 #: The estimator's calibration for each car of CAR_CALIBRATIONS, by name.
 CAR_REFSPEEDS = {"paper": DEFAULT_REFSPEED, "compact": COMPACT_REFSPEED}
 #: The rows of an ODAFNC calibration that describe the ECU's nominal car (not its gains): an

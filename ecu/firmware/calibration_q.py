@@ -397,6 +397,7 @@ class FixedRefSpeedCalibration:
     probe_margin_q16: int = derived("Q16 raw 0.01 m/s", "refspeed.probe_margin")
     probe_max_periods: int = derived("periods", "refspeed.probe_max_len", "refspeed.period")
     rise_from_prediction: bool = derived("bool", "refspeed.rise_from_prediction")
+    probe_settled: bool = derived("bool", "refspeed.probe_settled")
     # the offset from a drift: bias_q8 = drift_q16 x bias_num // (N accel_to_dv_q8)
     bias_num: int = derived("Q16")
     probe_tol_q15: int = derived("Q15", "refspeed.probe_tol")
@@ -439,6 +440,7 @@ def derive_refspeed(rc: RefSpeedCalibration = DEFAULT_REFSPEED) -> FixedRefSpeed
         probe_margin_q16=round(rc.probe_margin / lsb_v * q16),
         probe_max_periods=round(rc.probe_max_len / rc.period),
         rise_from_prediction=bool(rc.rise_from_prediction),
+        probe_settled=bool(rc.probe_settled),
         bias_num=Q8 * Q8,
         probe_tol_q15=round(rc.probe_tol * Q15),
         bias_shift=rc.bias_shift,

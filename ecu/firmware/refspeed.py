@@ -222,9 +222,11 @@ class RefSpeed:
                 self.same_count = 0
             self.last_accel = accel_raw
         v_w = -1
+        # probe_settled: the probed wheel's run-up past the car does not lift the reference
+        skip = self.probe_channel if rc.probe_settled else -1
         if wheel_valid:
             for i in range(self.channels):
-                if not self.failed[i] and self.vw_q16[i] > v_w:
+                if not self.failed[i] and i != skip and self.vw_q16[i] > v_w:
                     v_w = self.vw_q16[i]
         usable = accel_valid and not self.accel_stuck
         # a_m = a_raw / (1 + k_pitch g): Q0 x Q15 >> 15 -> raw 0.001 m/s^2 (before the offset)
@@ -376,15 +378,16 @@ class RefSpeed:
                 self.win_q16 = self.vw_q16[rear]
             return v
         self.probe_count += 1
-        self.win_q16 += dv  # the highest reading, carried at the car's deceleration
+        # the highest reading (probe_settled: the last one), carried at the car's deceleration
+        self.win_q16 += dv
         vw = self.vw_q16[rear]
-        # the wheel follows the car (within the margin of the carried highest reading): it
-        # rolls free; still running up, or still braked (falling away): not yet
+        # the wheel follows the car (within the margin of the carried reading): it rolls free;
+        # still running up, ringing, or still braked (falling away): not yet
         if vw > self.win_q16 + rc.probe_margin_q16 or vw < self.win_q16 - rc.probe_margin_q16:
             self.probe_still = 0
         else:
             self.probe_still += 1
-        if vw > self.win_q16:
+        if vw > self.win_q16 or rc.probe_settled:
             self.win_q16 = vw
         if self.probe_count >= rc.probe_min_periods and self.probe_still >= rc.probe_quiet_periods:
             # the anchor: bias += (pure - win) x 2^16 // (N accel_to_dv_q8) >> bias_shift (Q8)

@@ -130,7 +130,10 @@ class FloatRefSpeed:
                 self.same_count = 0
             self.last_accel = sample
         wheels = [vw[i] for i in range(self.channels) if wheel_valid and not self.failed[i]]
-        v_w = max(wheels) if wheels else -1.0
+        skip = self.probe_channel if rc.probe_settled else -1  # its run-up lifts nothing
+        lifting = [vw[i] for i in range(self.channels)
+                   if wheel_valid and not self.failed[i] and i != skip]
+        v_w = max(lifting) if lifting else -1.0
         usable = accel_valid and not self.accel_stuck
         a_m = accel / (1.0 + rc.pitch_gradient * GRAVITY)  # pitch-compensated, before the offset
         if released and usable and wheel_valid and not self.wheels_failed():
@@ -153,7 +156,7 @@ class FloatRefSpeed:
             v_new = max(v_pred, min(v_w, base + rc.max_rise * rc.period))
             if not usable and self.accel_hat < 0.0:  # fallback: the held deceleration too hard
                 self.accel_hat = min(0.0, self.accel_hat + RAISE)
-        if wheels and v_w < v_new and self.accel_hat > -rc.coast_decel:
+        if lifting and v_w < v_new and self.accel_hat > -rc.coast_decel:
             v_new = max(v_w, v_new - rc.anchor_rate * rc.period)  # coasting: wheels roll at v
         if (regulating and usable and wheel_valid and self.probe_enabled
                 and not self.wheels_failed()):
@@ -168,7 +171,7 @@ class FloatRefSpeed:
         self.v_ref = max(v_new, 0.0)
         # the qualifier (the firmware's): regulation or a plausible wheel within the band
         self.valid = wheel_valid and not self.wheels_failed() and (
-            regulating or (bool(wheels) and v_w >= (1.0 - rc.implausible_slip) * self.v_ref))
+            regulating or (bool(lifting) and v_w >= (1.0 - rc.implausible_slip) * self.v_ref))
         # the tyres' deceleration (the specific force): a_hat with the learnt offset added back
         self.force_decel = max(0.0, -(self.accel_hat + self.bias))
         front, rear = self.failed[0], self.failed[-1]
@@ -224,7 +227,7 @@ class FloatRefSpeed:
         self.win += dv
         self.probe_still = (0 if abs(vw[rear] - self.win) > rc.probe_margin
                             else self.probe_still + 1)
-        self.win = max(self.win, vw[rear])
+        self.win = vw[rear] if rc.probe_settled else max(self.win, vw[rear])
         if (self.probe_count >= round(rc.probe_min_len / rc.period)
                 and self.probe_still >= round(rc.probe_quiet / rc.period)):
             err = self.pure - self.win

@@ -26,14 +26,11 @@ from tools.harness.closedloop import RunConfig, run
 HELDOUT = sorted((Path(__file__).parent / "data" / "heldout_realistic").glob("*.toml"))
 BOUND_RATIO = 1.05  # within 1.05 x the bound
 #: stem -> (ratio to the bound, wheel lock in s) each stays within where the target above is
-#: not reached: measured (firmware) 1.098 and 0.12 s on patch-dry-snow (the front wheel locks
-#: briefly where it meets the snow at 110 bar, as on the built-in downward jumps), 1.074 and
-#: no lock on wet-snow (the reference speed 7-9 % high below 5 m/s on snow, see
-#: docs/ASSUMPTIONS.md; 1.055 against the bound before it kept to the supply), with a small
-#: margin
+#: not reached: measured (firmware) 1.083 and 0.11 s on patch-dry-snow (the front wheel locks
+#: briefly where it meets the snow at 110 bar, as on the built-in downward jumps: an ECU sees
+#: the jump a sample late, docs/ASSUMPTIONS.md), with a small margin
 NOT_REACHED: dict[str, tuple[float, float]] = {
-    "patch-dry-snow": (1.11, 0.15),
-    "wet-snow": (1.08, 0.0),
+    "patch-dry-snow": (1.09, 0.13),
 }
 
 

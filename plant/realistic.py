@@ -21,7 +21,9 @@ Within a period the valve phases (with their dead times) and the road's surface 
 split the period into intervals, as in Plant; each interval is integrated with classic RK4
 on (x, v, omega, s_t, P per wheel, accumulator volume), substeps at most `max_substep`
 (the tyre's relaxation keeps the wheel's mode bounded at low speed, about 30 Hz, so the
-substep need not shrink there). A pure step: it never reads a clock.
+substep need not shrink there), and shorter where the modulator's pressure mode is faster
+than one over it (large orifices on a stiff caliper: `_stable_substep`). A pure step: it
+never reads a clock.
 """
 from __future__ import annotations
 
@@ -29,7 +31,7 @@ import math
 
 from plant import hydraulics
 from plant.model import SLIP_SPEED_FLOOR, Plant, slip_of
-from plant.modulator import caliper_stiffness, orifice_flow
+from plant.modulator import LAMINAR_PRESSURE, caliper_stiffness, orifice_flow
 from plant.params import DEFAULT_PARAMS, VehicleParams
 from plant.road import Road
 from plant.tyres import DugoffPaper, TyreModel
@@ -61,8 +63,21 @@ class RealisticPlant(Plant):
         scale = (1.0,) + (p.rear_caliper_ratio,) * (n - 1)
         self._calipers = tuple((p.caliper_gap_volume * r, p.caliper_gap_pressure,
                                 p.caliper_compliance * r) for r in scale)
+        self.max_substep = min(max_substep, self._stable_substep())
         self._sigma = p.relaxation_length
         self._tyres: dict = {}  # Surface -> its TyreModel
+
+    def _stable_substep(self) -> float:
+        """s: the longest RK4 substep that keeps the fastest pressure mode within h lambda <= 1
+        (accurate; RK4 is stable to 2.8). lambda is largest where an open valve's pressure
+        difference vanishes (the laminar slope K / sqrt(dp_lam)) on the stiffest caliper
+        (dP/dV <= 1 / C): K / (sqrt(dp_lam) C). The compact car's is 530 1/s (its outlet on the
+        rear caliper: h lambda 0.26 at 0.5 ms, so its substep stays max_substep); a larger
+        orifice or a stiffer or smaller caliper raises it."""
+        stiffest = min(c for _, _, c in self._calipers)
+        if stiffest <= 0.0:
+            return math.inf
+        return math.sqrt(LAMINAR_PRESSURE) * stiffest / max(self._c_in, self._c_out, 1e-300)
 
     def initial_state(self, v0: float) -> PlantState:
         """Free-rolling wheels at v0, brakes released, no transient slip, accumulator empty."""

@@ -14,9 +14,9 @@ import tomllib
 from dataclasses import dataclass, replace
 from importlib import resources
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
-from plant.params import BAR, CARS, CM3, GRAVITY, VehicleParams
+from plant.params import BAR, CARS, CM3, GRAVITY, VehicleParams, orifice_coefficient
 from plant.sensors import DEFAULT_SENSORS, SensorParams
 from plant.road import SIDES, Road, SpatialRoad
 from plant.surfaces import DEFAULT_LOCKED_RATIO, Surface
@@ -44,9 +44,14 @@ PRESETS: dict[str, Preset] = {p.name: p for p in (
 #: on the realistic car (docs/REPRODUCTION.md, "On the realistic car").
 DEFAULT_PRESET = "paper"
 
-#: Optional vehicle keys: (VehicleParams field, scale from the key's unit to SI, range in
-#: the key's unit).  Ranges: docs/ASSUMPTIONS.md ("Scenario vehicle keys").
-VEHICLE_KEYS: dict[str, tuple[str, float, tuple[float, float]]] = {
+def _orifice_mm(diameter_mm: float) -> float:
+    """C_d A sqrt(2 / rho) (m^3/(s Pa^0.5)) of a valve orifice of this diameter in mm."""
+    return orifice_coefficient(diameter_mm * 1.0e-3)
+
+
+#: Optional vehicle keys: (VehicleParams field, from the key's unit to SI: a factor or a
+#: function, range in the key's unit).  Ranges: docs/ASSUMPTIONS.md ("Scenario vehicle keys").
+VEHICLE_KEYS: dict[str, tuple[str, float | Callable[[float], float], tuple[float, float]]] = {
     "brake_gain_nm_per_bar": ("brake_gain", 1.0 / BAR, (1.0, 50.0)),
     "wheel_inertia_kgm2": ("wheel_inertia", 1.0, (0.1, 20.0)),
     "wheel_radius_m": ("wheel_radius", 1.0, (0.15, 0.6)),
@@ -54,16 +59,29 @@ VEHICLE_KEYS: dict[str, tuple[str, float, tuple[float, float]]] = {
     "dump_valve_delay_ms": ("dump_valve_delay", 1.0e-3, (0.0, 10.0)),
     "grade_percent": ("grade", 1.0e-2, (-15.0, 15.0)),
     "rear_brake_ratio": ("rear_brake_ratio", 1.0, (0.2, 1.5)),
-    # the modulator's (a car with hydraulics = "modulator": plant/modulator.py)
+    # the master cylinder at full demand and the pressure a dump goes to: P_p and P_low of
+    # eq. (11) on the paper's car, the inlet's and the outlet's far side on the modulator's
+    "supply_pressure_bar": ("supply_pressure", BAR, (50.0, 250.0)),
+    "accumulator_pressure_bar": ("reservoir_pressure", BAR, (0.0, 4.9)),
+    # the modulator's (a car with hydraulics = "modulator": plant/modulator.py); an orifice's
+    # diameter sets its valve's flow coefficient, the flow scale multiplies that
     "inlet_flow_scale": ("inlet_flow_scale", 1.0, (0.3, 3.0)),
     "outlet_flow_scale": ("outlet_flow_scale", 1.0, (0.3, 3.0)),
     "accumulator_volume_cm3": ("accumulator_volume", CM3, (0.1, 20.0)),
     "pump_flow_cm3_s": ("pump_flow", CM3, (0.0, 50.0)),
     "relaxation_length_m": ("relaxation_length", 1.0, (0.0, 1.0)),
+    "inlet_orifice_mm": ("inlet_flow_coefficient", _orifice_mm, (0.3, 1.0)),
+    "outlet_orifice_mm": ("outlet_flow_coefficient", _orifice_mm, (0.3, 1.0)),
+    "caliper_gap_volume_cm3": ("caliper_gap_volume", CM3, (0.0, 1.0)),
+    "caliper_gap_pressure_bar": ("caliper_gap_pressure", BAR, (1.0, 20.0)),
+    "caliper_compliance_cm3_per_100bar": ("caliper_compliance", CM3 / (100.0 * BAR), (0.3, 3.0)),
+    "rear_caliper_ratio": ("rear_caliper_ratio", 1.0, (0.3, 1.0)),
 }
 #: The vehicle keys only a car with the modulator has.
 MODULATOR_KEYS = ("inlet_flow_scale", "outlet_flow_scale", "accumulator_volume_cm3",
-                  "pump_flow_cm3_s", "relaxation_length_m")
+                  "pump_flow_cm3_s", "relaxation_length_m", "inlet_orifice_mm",
+                  "outlet_orifice_mm", "caliper_gap_volume_cm3", "caliper_gap_pressure_bar",
+                  "caliper_compliance_cm3_per_100bar", "rear_caliper_ratio")
 #: Keys of the optional [sensors] table: (SensorParams field, scale from the key's unit to SI,
 #: range in the key's unit, whole number?).  docs/ASSUMPTIONS.md ("Sensors").
 SENSOR_KEYS: dict[str, tuple[str, float, tuple[float, float], bool]] = {
@@ -143,7 +161,13 @@ class Scenario:
 
     def vehicle_params(self) -> VehicleParams:
         """The plant's parameters: the scenario's car with its mass and vehicle keys."""
-        return replace(CARS[self.car].with_mass(self.mass_kg), **dict(self.vehicle))
+        car = CARS[self.car]
+        changes = dict(self.vehicle)
+        if "supply_pressure" in changes and "max_build_gradient" not in changes:
+            # the same valves at another master-cylinder pressure: eq. (11)'s orifice gain
+            # k_1 stays the car's, so the build from 0 bar goes with sqrt(P_p)
+            changes["max_build_gradient"] = car.build_gain * math.sqrt(changes["supply_pressure"])
+        return replace(car.with_mass(self.mass_kg), **changes)
 
     def road(self) -> Road | SpatialRoad:
         """The road of this scenario: its time schedule, or its patches laid out in space."""
@@ -342,7 +366,7 @@ def parse_scenario(data: dict, source: str, preset: str | None = None) -> Scenar
             x = _number(data[key], key, source)
             if not lo <= x <= hi:
                 raise _fail(source, key, f"must be in [{lo:g}, {hi:g}], got {x!r}")
-            vehicle.append((field, x * scale))
+            vehicle.append((field, scale(x) if callable(scale) else x * scale))
 
     sensors = []
     table = data.get("sensors", {})

@@ -46,9 +46,13 @@ NUMERIC: dict[str, tuple[str, tuple[float, float]]] = {
 }
 #: The car's own keys a config may draw in [vehicle] (plant/scenario.py): left out, the car
 #: keeps its own value and nothing is drawn for it (the modulator's keys need a car with one).
+#: (New keys go at the end: the draws follow this order, so a config's samples stay the same.)
 PLANT_KEYS = ("build_valve_delay_ms", "dump_valve_delay_ms", "inlet_flow_scale",
               "outlet_flow_scale", "accumulator_volume_cm3", "pump_flow_cm3_s", "rear_brake_ratio",
-              "relaxation_length_m", "pedal_rise_ms")
+              "relaxation_length_m", "pedal_rise_ms", "supply_pressure_bar",
+              "accumulator_pressure_bar", "inlet_orifice_mm", "outlet_orifice_mm",
+              "caliper_gap_volume_cm3", "caliper_gap_pressure_bar",
+              "caliper_compliance_cm3_per_100bar", "rear_caliper_ratio")
 NUMERIC.update({k: ("vehicle", PEDAL_RISE_RANGE if k == "pedal_rise_ms" else VEHICLE_KEYS[k][2])
                 for k in PLANT_KEYS})
 #: Parameters a config may leave out (a config from before them still reads): their fixed value.

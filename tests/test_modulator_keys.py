@@ -131,7 +131,6 @@ def test_a_larger_gap_volume_delays_the_first_pressure_rise_as_the_curve_says():
     """Full build from the accumulator's pressure: the times to 10 and 50 bar with 0.25 and
     0.75 cm^3 of gap are the orifice equation's on each curve (1 %); the larger gap delays
     10 bar by more than half again."""
-    c0 = COMPACT
     k = _k(0.5e-3)
     got = {}
     for gap in (0.25, 0.75):
@@ -143,7 +142,7 @@ def test_a_larger_gap_volume_delays_the_first_pressure_rise_as_the_curve_says():
             got[gap, level] = _crossing([(c.reservoir_pressure,) * 2] + trace, 0, level) - PERIOD
             assert got[gap, level] == pytest.approx(theory, rel=0.01)
     assert got[0.75, 10.0 * BAR] > 1.5 * got[0.25, 10.0 * BAR]
-    assert c0.caliper_gap_volume == pytest.approx(0.25 * CM3)
+    assert COMPACT.caliper_gap_volume == pytest.approx(0.25 * CM3)  # the car's is the first
 
 
 @pytest.mark.parametrize("key, value", [("caliper_compliance_cm3_per_100bar", 2.0),
@@ -246,7 +245,7 @@ def test_the_paper_car_refuses_the_modulators_keys(key):
             "segment": [{"surface": "dry"}]}
     if key in ("supply_pressure_bar", "accumulator_pressure_bar"):
         assert key not in MODULATOR_KEYS
-        field, scale, _ = VEHICLE_KEYS[key]
+        field = VEHICLE_KEYS[key][0]
         assert getattr(parse_scenario(data, "test").vehicle_params(), field) == pytest.approx(
             NEW_KEYS[key] * BAR)
     else:
@@ -305,3 +304,13 @@ def test_simulate_refuses_an_out_of_range_key_in_one_line(tmp_path):
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and "Traceback" not in proc.stderr, proc.stderr
     assert "outlet_orifice_mm: must be in [0.3, 1], got 2.0" in lines[0], proc.stderr
+
+
+def test_every_vehicle_key_has_its_range_in_the_assumptions_table():
+    """docs/ASSUMPTIONS.md "Scenario vehicle keys": a row per VEHICLE_KEYS key with its range."""
+    text = (ROOT / "docs" / "ASSUMPTIONS.md").read_text()
+    table = text.split("## Scenario vehicle keys", 1)[1].split("\n\n", 2)[2].split("\n\n", 1)[0]
+    rows = {cells[1].strip(): cells[3].strip() for cells in
+            (line.split("|") for line in table.splitlines()[2:])}
+    for key, (_, _, (lo, hi)) in VEHICLE_KEYS.items():
+        assert rows.get(key) == f"{lo:g}..{hi:g}", key

@@ -62,7 +62,8 @@ VEHICLE_KEYS: dict[str, tuple[str, float | Callable[[float], float], tuple[float
     # the master cylinder at full demand and the pressure a dump goes to: P_p and P_low of
     # eq. (11) on the paper's car, the inlet's and the outlet's far side on the modulator's
     "supply_pressure_bar": ("supply_pressure", BAR, (50.0, 250.0)),
-    "accumulator_pressure_bar": ("reservoir_pressure", BAR, (0.0, 4.9)),
+    # up to the pads' release point, 5 kgf/cm^2 (the paper car's own P_low)
+    "accumulator_pressure_bar": ("reservoir_pressure", BAR, (0.0, 4.903325)),
     # the modulator's (a car with hydraulics = "modulator": plant/modulator.py); an orifice's
     # diameter sets its valve's flow coefficient, the flow scale multiplies that
     "inlet_flow_scale": ("inlet_flow_scale", 1.0, (0.3, 3.0)),

@@ -26,7 +26,7 @@ from tools.harness.closedloop import RunConfig, run
 HELDOUT = sorted((Path(__file__).parent / "data" / "heldout_realistic").glob("*.toml"))
 BOUND_RATIO = 1.05  # within 1.05 x the bound
 #: stem -> (ratio to the bound, wheel lock in s) each stays within where the target above is
-#: not reached: measured (firmware) 1.083 and 0.11 s on patch-dry-snow (the front wheel locks
+#: not reached: measured (firmware) 1.083 and 0.115 s on patch-dry-snow (the front wheel locks
 #: briefly where it meets the snow at 110 bar, as on the built-in downward jumps: an ECU sees
 #: the jump a sample late, docs/ASSUMPTIONS.md), with a small margin
 NOT_REACHED: dict[str, tuple[float, float]] = {

@@ -101,8 +101,7 @@ class RefSpeedCalibration:
     # reading is the overshoot, the settled wheel stays below it by more than the margin and
     # the window times out, the overshoot having lifted the reference meanwhile (0.1-0.3 m/s
     # high at the end of a stop on snow). true: the wheel is still once its reading moves as
-    # the car's prediction does, the anchor is its latest reading, and the probed wheel does
-    # not lift the reference while its window is open
+    # the car's prediction does, and the anchor is its latest reading
     probe_settled: bool = param(
         False, "bool", "the probe anchors on the settled reading (true) or the highest one "
         "(false)", _PROBE)
@@ -131,7 +130,9 @@ DEFAULT_REFSPEED = RefSpeedCalibration()
 #: and the next began 0.5 s later, the rear brake released a third of a long stop on ice
 #: (snow-ice 1.098 x the bound). 0.07 m/s lets the window close on the settled wheel, and
 #: 2 s between windows bounds what a failed one costs (snow-ice 1.018, jump-dry-ice 1.028;
-#: 0.1 m/s anchored low enough to end the ABS at 3.3 m/s on jump-dry-ice; docs/ASSUMPTIONS.md,
+#: 0.1 m/s anchored low enough to end the ABS at 3.3 m/s on jump-dry-ice). On snow the wheel's
+#: overshoot was still taken for the car (the highest reading) until probe_settled anchored
+#: on the settled reading (jump-dry-snow-fast 1.072 -> 1.052; docs/ASSUMPTIONS.md,
 #: "Controller on the realistic car").
 COMPACT_REFSPEED = replace(DEFAULT_REFSPEED, probe_margin=0.07, probe_gap=2.0,
                            rise_from_prediction=True, probe_settled=True)

@@ -28,7 +28,8 @@ regulating, once the possible drift probe_drift x (time since the last
 anchor) reaches probe_rel of v, `probe_channel` names the rear wheel:
 controller.py releases its brake (dump) and holds its error at 0. When the
 wheel has followed the car for probe_quiet (its reading within probe_margin
-of its highest reading carried at a_c), the anchor:
+of its highest reading carried at a_c; with probe_settled, of its last reading
+carried at a_c: a light wheel overshoots the car and rings), the anchor:
 
   v     = win                                             the wheel rolls at v
   b     = b + (p - win) / (N T) / 2^bias_shift            if |p - win| > probe_tol v
@@ -47,7 +48,7 @@ g sin(grade)); a_m = a_raw / (1 + k g) before the offset. The window closes
 on the brake, a fault or a wheel off the reference, and restarts after
 roll_max.
 
-Plausibility (a real ECU's checks, issue 12 item 5), each latched until reset:
+Plausibility (a real ECU's checks), each latched until reset:
 a wheel reading below (1 - implausible_slip) v for dead_periods while v is
 above check_min and the ABS regulates (a dead sensor, one that dropped out;
 without ABS a wheel may lock), if the reading fell into that band within
@@ -149,8 +150,9 @@ class RefSpeed:
         self.drift_q16 = 0  # the drift possible since the last anchor (probe_drift x time)
         self.probe_channel = -1  # the channel in its probe window (y_m 0), -1: none
         self.probe_count = 0
-        self.probe_still = 0  # periods the probed wheel has not risen
-        self.win_q16 = 0  # the probed wheel's highest speed, carried by the accelerometer
+        self.probe_still = 0  # periods the probed wheel has followed the car
+        # the probed wheel's highest (probe_settled: last) speed, carried by the accelerometer
+        self.win_q16 = 0
         self.roll_count = 0  # periods in the rolling window (0: none open)
         self.roll_sum = 0  # the accelerometer's sum over it, raw 0.001 m/s^2 (pitch-corrected)
         self.roll_start_q16 = 0  # the wheels' mean surface speed at its start
@@ -222,11 +224,9 @@ class RefSpeed:
                 self.same_count = 0
             self.last_accel = accel_raw
         v_w = -1
-        # probe_settled: the probed wheel's run-up past the car does not lift the reference
-        skip = self.probe_channel if rc.probe_settled else -1
         if wheel_valid:
             for i in range(self.channels):
-                if not self.failed[i] and i != skip and self.vw_q16[i] > v_w:
+                if not self.failed[i] and self.vw_q16[i] > v_w:
                     v_w = self.vw_q16[i]
         usable = accel_valid and not self.accel_stuck
         # a_m = a_raw / (1 + k_pitch g): Q0 x Q15 >> 15 -> raw 0.001 m/s^2 (before the offset)

@@ -66,7 +66,8 @@ class FloatRefSpeed:
         self.probe_channel = -1  # the channel in its probe window, -1: none
         self.probe_count = 0
         self.probe_still = 0
-        self.win = 0.0  # m/s, the probed wheel's highest speed, carried by the accelerometer
+        # m/s, the probed wheel's highest (probe_settled: last) speed, carried by the accelerometer
+        self.win = 0.0
         self.roll_count = 0  # periods in the rolling window (0: none open)
         self.roll_sum = 0.0  # m/s^2, the accelerometer's sum over it (pitch-corrected, no offset)
         self.roll_start = 0.0  # m/s, the wheels' mean speed at its start
@@ -130,10 +131,7 @@ class FloatRefSpeed:
                 self.same_count = 0
             self.last_accel = sample
         wheels = [vw[i] for i in range(self.channels) if wheel_valid and not self.failed[i]]
-        skip = self.probe_channel if rc.probe_settled else -1  # its run-up lifts nothing
-        lifting = [vw[i] for i in range(self.channels)
-                   if wheel_valid and not self.failed[i] and i != skip]
-        v_w = max(lifting) if lifting else -1.0
+        v_w = max(wheels) if wheels else -1.0
         usable = accel_valid and not self.accel_stuck
         a_m = accel / (1.0 + rc.pitch_gradient * GRAVITY)  # pitch-compensated, before the offset
         if released and usable and wheel_valid and not self.wheels_failed():
@@ -156,7 +154,7 @@ class FloatRefSpeed:
             v_new = max(v_pred, min(v_w, base + rc.max_rise * rc.period))
             if not usable and self.accel_hat < 0.0:  # fallback: the held deceleration too hard
                 self.accel_hat = min(0.0, self.accel_hat + RAISE)
-        if lifting and v_w < v_new and self.accel_hat > -rc.coast_decel:
+        if wheels and v_w < v_new and self.accel_hat > -rc.coast_decel:
             v_new = max(v_w, v_new - rc.anchor_rate * rc.period)  # coasting: wheels roll at v
         if (regulating and usable and wheel_valid and self.probe_enabled
                 and not self.wheels_failed()):
@@ -171,7 +169,7 @@ class FloatRefSpeed:
         self.v_ref = max(v_new, 0.0)
         # the qualifier (the firmware's): regulation or a plausible wheel within the band
         self.valid = wheel_valid and not self.wheels_failed() and (
-            regulating or (bool(lifting) and v_w >= (1.0 - rc.implausible_slip) * self.v_ref))
+            regulating or (bool(wheels) and v_w >= (1.0 - rc.implausible_slip) * self.v_ref))
         # the tyres' deceleration (the specific force): a_hat with the learnt offset added back
         self.force_decel = max(0.0, -(self.accel_hat + self.bias))
         front, rear = self.failed[0], self.failed[-1]

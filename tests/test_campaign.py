@@ -3,6 +3,8 @@ from __future__ import annotations
 
 import json
 
+import pytest
+
 from tools.cli import main
 
 
@@ -55,3 +57,18 @@ def test_the_nominal_row_is_abs_sim_simulate(capsys):
     assert main(["simulate", "--scenario", "paper", "--reference", "table", "--json"]) == 0
     simulate = json.loads(capsys.readouterr().out)
     assert row(None)["stopping_distance_m"] == simulate["stopping_distance_m"]
+
+
+def test_the_preset_reaches_every_row(capsys):
+    """`abs-sim campaign --preset realistic` brakes the compact car: its nominal row is
+    `simulate --preset realistic`, and differs from the paper car's."""
+    from tools.studies.campaign import campaign
+
+    assert main(["simulate", "--scenario", "paper", "--preset", "realistic", "--reference",
+                 "table", "--json"]) == 0
+    simulate = json.loads(capsys.readouterr().out)
+    result = campaign((), preset="realistic")
+    assert result["preset"] == "realistic"
+    assert result["rows"][0]["stopping_distance_m"] == simulate["stopping_distance_m"]
+    assert campaign((), preset="paper")["rows"][0]["stopping_distance_m"] != pytest.approx(
+        simulate["stopping_distance_m"], rel=0.05)

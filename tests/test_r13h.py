@@ -214,3 +214,18 @@ def test_adhesion_row_reports_the_cycling_of_the_zal_run(odafnc):
     assert len(cycles) == 2 and all(isinstance(c, int) and c >= 0 for c in cycles)
     assert adh["full_cycling"] == all(c >= r13h.FULL_CYCLING_MIN for c in cycles)
     assert "in the z_AL run, 45 -> 15 km/h" in r13h.markdown(odafnc)
+
+
+def test_the_realistic_preset_brakes_the_compact_car_on_its_low_surface():
+    """--preset realistic: the compact car (its wheel load and its ECU's cut-off), and snow as
+    the low-adhesion surface where the paper's car has ice (LOW_SURFACE)."""
+    rep = r13h_report("odafnc", only=("lock-low-40",), preset="realistic")
+    row = rep["rows"][0]
+    assert rep["preset"] == "realistic" and row["surface"] == "snow"
+    paper = r13h_report("odafnc", only=("lock-low-40",), preset="paper")
+    assert paper["preset"] == "paper" and paper["rows"][0]["surface"] == "ice"
+    assert r13h.Setup(preset="realistic").cal != r13h.Setup(preset="paper").cal
+    k = r13h.scenario("k", 50.0, ["dry"], preset="realistic")
+    assert k.car == "compact" and r13h.scenario("k", 50.0, ["dry"]).car == "paper"
+    with pytest.raises(ValueError, match="unknown preset"):
+        r13h_report("odafnc", only=("lock-low-40",), preset="nope")

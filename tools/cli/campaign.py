@@ -8,6 +8,7 @@ import sys
 from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
+from plant.scenario import DEFAULT_PRESET, PRESETS
 from tools.cli.common import add_json
 from tools.harness.closedloop import ECUS, ecu_controllers
 from tools.studies import campaign
@@ -24,9 +25,10 @@ def _do_campaign(args) -> int:
                 """Before row i of n: the bar at i, the row's fault as its label."""
                 bar.update(task, completed=i, description=fault)
 
-            r = campaign.campaign(faults, progress, args.controller, args.ecu)
+            r = campaign.campaign(faults, progress, args.controller, args.ecu, args.preset)
     else:
-        r = campaign.campaign(faults, controller=args.controller, ecu=args.ecu)
+        r = campaign.campaign(faults, controller=args.controller, ecu=args.ecu,
+                              preset=args.preset)
     if args.json:
         print(json.dumps(r))
     else:
@@ -45,6 +47,9 @@ def add_subparser(subparsers) -> None:
                    help="the ECU's controller in every row, any registered one (default: odafnc)")
     p.add_argument("--ecu", default="fixed", choices=ECUS,
                    help="the ODAFNC's implementation: fixed (the firmware, default) or float")
+    p.add_argument("--preset", choices=tuple(PRESETS), default=DEFAULT_PRESET,
+                   help=f"the car that brakes `paper` in every row (default: {DEFAULT_PRESET}; "
+                        "docs/RELIABILITY.md's tables: paper)")
     p.add_argument("--attacks", action="store_true",
                    help="the nominal row and the attack rows only (follow, replay: docs/RELIABILITY.md)")
     p.set_defaults(func=_do_campaign)

@@ -8,15 +8,16 @@ from plant.scenario import DEFAULT_PRESET, PRESETS
 from tools.cli.common import (UsageError, add_ecu_set, add_json, calibration, check_onboard,
                               reference)
 from tools.harness.closedloop import ECUS, ecu_controllers
-from tools.studies.r13h import TESTS, r13h_report, render
+from tools.studies.r13h import LOW_SURFACE, TESTS, r13h_report, render
 
 
 def _do_r13h(args) -> int:
     check_onboard(args.controller, args.reference)
     try:
-        car = PRESETS[DEFAULT_PRESET].car  # the procedure brakes the default car
+        car = PRESETS[args.preset].car  # the procedure brakes the preset's car
         report = r13h_report(args.controller, args.reference, args.ecu,
-                             calibration(args.ecu_set, car), only=args.only or None)
+                             calibration(args.ecu_set, car), only=args.only or None,
+                             preset=args.preset)
     except ValueError as exc:
         raise UsageError(str(exc)) from None
     sys.stdout.write(render(report, args.json))
@@ -37,6 +38,10 @@ def add_subparser(subparsers) -> None:
     p.add_argument("--ecu", default="fixed", choices=ECUS,
                    help="fixed: the fixed-point firmware (default); float: the float64 reference")
     add_ecu_set(p)
+    p.add_argument("--preset", choices=tuple(PRESETS), default=DEFAULT_PRESET,
+                   help=f"the car the procedure brakes (default: {DEFAULT_PRESET}; its low-"
+                        "adhesion surface: " + ", ".join(f"{k} {v}" for k, v in LOW_SURFACE.items())
+                        + ")")
     p.add_argument("--only", action="append", choices=TESTS, metavar="TEST",
                    help=f"run only this test (repeatable): {', '.join(TESTS)}")
     add_json(p, 'print {"pass", "controller", "rows": [...]} as JSON')

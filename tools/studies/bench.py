@@ -140,7 +140,7 @@ def realtime_once(scenario_name: str = "paper") -> dict:
     imported inside the timed run (none expected)."""
     for name in RUN_IMPORTS:
         importlib.import_module(name)
-    cfg = RunConfig(load_scenario(scenario_name), "odafnc", "table", "fixed",
+    cfg = RunConfig(load_scenario(scenario_name, "paper"), "odafnc", "table", "fixed",
                     calibration=DEFAULT_CALIBRATION)  # what `abs-sim simulate` runs by default
     before = set(sys.modules)
     t0 = time.perf_counter()
@@ -225,7 +225,7 @@ def profile(what: str, top: int = 20) -> str:
             fw.step(k, w, v, r, d, ok)
         pr.disable()
     else:
-        cfg = RunConfig(load_scenario("paper"), "odafnc", "table", "fixed",
+        cfg = RunConfig(load_scenario("paper", "paper"), "odafnc", "table", "fixed",
                         calibration=DEFAULT_CALIBRATION)
         pr.enable()
         run(cfg)

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from plant.scenario import load_scenario
+from plant.scenario import DEFAULT_PRESET, load_scenario
 from tools.analysis.kpi import trace_kpis
 from tools.analysis.tables import render, table
 from tools.harness.closedloop import RunConfig, run, trace_from_rows
@@ -87,7 +87,8 @@ def _result_row(label: str, trace) -> dict:
 
 
 def process_row(fault: str, scenario: str = "paper", seed: int = 1, label: str | None = None,
-                secoc: bool = True, controller: str = "odafnc", ecu: str = ECU) -> dict:
+                secoc: bool = True, controller: str = "odafnc", ecu: str = ECU,
+                preset: str | None = None) -> dict:
     """One `abs-sim run` with a bus fault (lockstep) or a process killed at a simulated time."""
     f = parse_fault(fault)
     label = label or fault
@@ -96,7 +97,8 @@ def process_row(fault: str, scenario: str = "paper", seed: int = 1, label: str |
     try:
         result = run_system(SystemConfig(scenario=scenario, log=str(work / "run.log"), kills=killed,
                                          faults=() if killed else (fault,), seed=seed,
-                                         secoc=secoc, controller=controller, ecu=ecu))
+                                         secoc=secoc, controller=controller, ecu=ecu,
+                                         preset=preset))
     except LaunchError as exc:
         return {"fault": label, "crashed": True, "error": str(exc), "stopping_distance_m": None,
                 "wheel_lock_s": None, "failsafe_entries": None, "rejected_frames": {}}
@@ -108,21 +110,23 @@ def process_row(fault: str, scenario: str = "paper", seed: int = 1, label: str |
                 "rejected_frames": {}, "stopping_distance_m": None, "wheel_lock_s": None,
                 "note": "plant killed: no trace; the log holds the run up to the kill"}
     plant = result["plant"]
-    trace = trace_from_rows(plant["rows"], RunConfig(load_scenario(scenario), controller, ecu=ecu),
+    trace = trace_from_rows(plant["rows"], RunConfig(load_scenario(scenario, preset), controller,
+                                                     ecu=ecu),
                             plant["stopped"], segment_starts=plant.get("segment_starts"))
     trace.meta.update(fault_meta(result))
     return {**_result_row(label, trace), "exit_status": result["exit_status"]}
 
 
 def row(entry: str | None, scenario: str = "paper", controller: str = "odafnc",
-        ecu: str = ECU) -> dict:
+        ecu: str = ECU, preset: str | None = None) -> dict:
     """One run of the matrix: 'FAULT', 'FAULT seed=N', 'FAULT (run)', 'FAULT no-secoc'
-    (None: nominal), of `controller` (any registered --controller name but a bound)."""
+    (None: nominal), of `controller` (any registered --controller name but a bound), on
+    `preset` (plant/scenario.py PRESETS; None: the default)."""
     fault, seed, processes, secoc = _split(entry) if entry else (None, 1, False, True)
     if processes:
         return process_row(fault, scenario, seed, label=entry, secoc=secoc,
-                           controller=controller, ecu=ecu)
-    cfg = RunConfig(load_scenario(scenario), controller, ecu=ecu, seed=seed, secoc=secoc,
+                           controller=controller, ecu=ecu, preset=preset)
+    cfg = RunConfig(load_scenario(scenario, preset), controller, ecu=ecu, seed=seed, secoc=secoc,
                     faults=(parse_fault(fault),) if fault else ())
     try:
         trace = run(cfg)
@@ -133,20 +137,21 @@ def row(entry: str | None, scenario: str = "paper", controller: str = "odafnc",
     return _result_row(entry or "nominal", trace)
 
 
-def campaign(faults=FULL, progress=None, controller: str = "odafnc", ecu: str = ECU) -> dict:
-    """The nominal run and every fault row of `controller` (--ecu `ecu` for the ODAFNC);
-    progress(i, n, fault) is called before each."""
+def campaign(faults=FULL, progress=None, controller: str = "odafnc", ecu: str = ECU,
+             preset: str = DEFAULT_PRESET) -> dict:
+    """The nominal run and every fault row of `controller` (--ecu `ecu` for the ODAFNC) on
+    `paper` braked on `preset`'s car; progress(i, n, fault) is called before each."""
     rows = []
     todo = (None, *faults)
     for i, fault in enumerate(todo):
         if progress:
             progress(i, len(todo), fault or "nominal")
-        rows.append(row(fault, controller=controller, ecu=ecu))
+        rows.append(row(fault, controller=controller, ecu=ecu, preset=preset))
     nominal = rows[0]["stopping_distance_m"]
     for r in rows:
         d = r["stopping_distance_m"]
         r["change_vs_nominal"] = (d / nominal - 1.0) if (d is not None and nominal) else None
-    result = {"scenario": "paper", "rows": rows}
+    result = {"scenario": "paper", "preset": preset, "rows": rows}
     if (controller, ecu) != ("odafnc", ECU):  # the default (the firmware) is not named
         result.update(controller=controller, ecu=ecu)
     return result

@@ -110,13 +110,15 @@ class Runs:
 
     @cached_property
     def r13h(self) -> list[dict]:
-        """The R13-H report of every controller of the table (table reference, firmware)."""
-        return [r13h.r13h_report(c) for c in R13H_CONTROLLERS]
+        """The R13-H report of every controller of the table (table reference, firmware), on
+        the paper's car (docs/REGULATION.md reads its numbers)."""
+        return [r13h.r13h_report(c, preset="paper") for c in R13H_CONTROLLERS]
 
     @cached_property
     def campaign(self) -> dict:
         """The fault campaign without the process kills, whose instant varies from run to run."""
-        return campaign.campaign(tuple(f for f in campaign.FULL if not f.startswith("kill:")))
+        return campaign.campaign(tuple(f for f in campaign.FULL if not f.startswith("kill:")),
+                                 preset="paper")  # docs/RELIABILITY.md reads its numbers
 
     @cached_property
     def oracle(self) -> list[tuple[str, dict]]:

@@ -9,7 +9,8 @@ the paragraphs and says what is and is not simulated):
   within 1.05 t_min, rolling resistance of the unbraked axle, dynamic axle
   loads with h and E), k_M from the axles' k, z_AL with the ABS from 55 km/h
   (z_AL = 0.849 / t over 45 -> 15 km/h), epsilon = z_AL / k_M >= 0.75, on a
-  high-adhesion (dry) and a low-adhesion (ice, k <= 0.3) surface;
+  high-adhesion (dry) and a low-adhesion surface (k <= 0.3: ice on the paper's car,
+  snow on the realistic one);
 * no lock of the directly controlled wheels on a sudden full application,
   para. 5.3.1 (40 km/h and 0.8 v_max <= 120 km/h), on the passage from high
   to low adhesion, para. 5.3.2 (at high and at low speed), and from low to
@@ -39,7 +40,7 @@ import numpy as np
 from plant.model import PlantInputs
 from plant.params import GRAVITY, VehicleParams
 from plant.realistic import make_plant
-from plant.scenario import Scenario, parse_scenario
+from plant.scenario import DEFAULT_PRESET, PRESETS, Scenario, parse_scenario
 from tools.analysis.kpi import LOCK_SLIP, pressure_cycle_rate
 from tools.harness.closedloop import RunConfig, Trace, declares, ecu_controllers, ecu_variants, run
 
@@ -78,6 +79,11 @@ LOCK_BRIEF_S = 0.1
 #: 5.3.3: "within a reasonable time" has no number in the text; ours: 1 s to reach
 #: RISE_FRACTION of the braking rate 5.2 requires on the high surface (0.75 k_M,H).
 RISE_LIMIT_S = 1.0
+#: The low-adhesion surface (k <= 0.3, para. 5.2.2) of each preset: the paper's ice (k about
+#: 0.13); on the realistic car Burckhardt's snow (peak mu about 0.2), since its ice (peak
+#: 0.05) is glare ice far below the test surfaces and its stops from 120 km/h last a minute
+#: (docs/REGULATION.md, "Which surfaces").
+LOW_SURFACE = {"paper": "ice", "realistic": "snow"}
 RISE_WINDOW_S = 0.05  # s, the deceleration is averaged over this window
 #: 5.1: the full application lasts t = v_max / 7 (km/h -> s), at least 15 s, v_max (the maximum
 #: design speed) taken at most 160 km/h (UN R13 Annex 13 para. 5.1.2.3, read; docs/REGULATION.md).
@@ -228,15 +234,17 @@ def deceleration(t, v, window: float = RISE_WINDOW_S) -> np.ndarray:
 
 
 # -- scenarios --------------------------------------------------------------------------------
-def scenario(name: str, v0_kmh: float, surfaces, durations=(), mass_kg: float | None = None) -> Scenario:
-    """A braking scenario through plant.scenario.parse_scenario: surfaces in order, durations (s)."""
+def scenario(name: str, v0_kmh: float, surfaces, durations=(), mass_kg: float | None = None,
+             preset: str = DEFAULT_PRESET) -> Scenario:
+    """A braking scenario through plant.scenario.parse_scenario: surfaces in order, durations
+    (s), on `preset`'s car (plant/scenario.py PRESETS)."""
     segs = []
     for i, s in enumerate(surfaces):
         seg = {"surface": s}
         if i < len(surfaces) - 1:
             seg["duration"] = float(durations[i])
         segs.append(seg)
-    data = {"name": name, "v0": v0_kmh * KMH, "segment": segs}
+    data = {"name": name, "v0": v0_kmh * KMH, "segment": segs, "preset": preset}
     if mass_kg is not None:
         data["mass_kg"] = mass_kg
     return parse_scenario(data, f"r13h:{name}")
@@ -244,7 +252,7 @@ def scenario(name: str, v0_kmh: float, surfaces, durations=(), mass_kg: float | 
 
 # -- k: single-axle braking without ABS (Appendix 2, para. 1.1) -------------------------------
 def k_step(surface: str, axle: int, demand: float, period: float = 0.005,
-           mass_kg: float | None = None) -> dict:
+           mass_kg: float | None = None, preset: str = DEFAULT_PRESET) -> dict:
     """One constant line-pressure stop from 50 km/h with only `axle` (0 front, 1 rear) braked.
 
     The braked axle's build valve stays open at `demand` (fraction of the full supply);
@@ -252,7 +260,7 @@ def k_step(surface: str, axle: int, demand: float, period: float = 0.005,
     torque. The step is invalid ("locked") if the braked wheel locks above 20 km/h
     (para. 1.1.1: without locking; 1.1.3.1: lock allowed below 20 km/h). Returns t
     (40 -> 20 km/h, s), locked, and the braked tyre's mean F_x / N over that interval."""
-    sc = scenario(f"k-{surface}", K_INITIAL_KMH, [surface], mass_kg=mass_kg)
+    sc = scenario(f"k-{surface}", K_INITIAL_KMH, [surface], mass_kg=mass_kg, preset=preset)
     plant = make_plant(sc.road(), sc.vehicle_params(), period=period)
     # the half car's wheel i is axle i: build open on the braked one, dump on the others
     build = tuple(1.0 if i == axle else 0.0 for i in range(len(plant.wheels)))
@@ -279,52 +287,53 @@ def k_step(surface: str, axle: int, demand: float, period: float = 0.005,
             "tyre_ratio": float(np.mean(ratio)) if ratio and not locked else None}
 
 
-def _lock_demand_guess(surface: str, axle: int, prm: VehicleParams) -> float:
+def _lock_demand_guess(surface: str, axle: int, prm: VehicleParams,
+                       preset: str = DEFAULT_PRESET) -> float:
     """The line pressure (fraction of the supply) where the brake torque equals mu0 N R on the
     static load: the test engineer's first step, bracketed by bisection afterwards."""
     ax = Axles.of(prm)
     load = ax.f_front if axle == 0 else ax.f_rear
-    mu0 = scenario("k", K_INITIAL_KMH, [surface]).surfaces[0].mu0  # the car's tyre on it
+    mu0 = scenario("k", K_INITIAL_KMH, [surface], preset=preset).surfaces[0].mu0  # the car's tyre
     p = mu0 * load * prm.wheel_radius / prm.brake_gains[axle] + prm.release_pressure
     return min(1.0, (p - prm.reservoir_pressure) / (prm.supply_pressure - prm.reservoir_pressure))
 
 
 @lru_cache(maxsize=None)
 def measure_k_axle(surface: str, axle: int, period: float = 0.005,
-                   mass_kg: float | None = None) -> dict:
+                   mass_kg: float | None = None, preset: str = DEFAULT_PRESET) -> dict:
     """The line-pressure steps of para. 1.1.3 for one axle: bisection on the highest
     non-locking pressure from [guess/2, 2 guess], then steps at 97 % and 94 % of it.
 
     Returns the steps, t_min, the t values used, t_m and z_m = 0.566 / t_m."""
-    prm = scenario("k", K_INITIAL_KMH, [surface], mass_kg=mass_kg).vehicle_params()
-    guess = _lock_demand_guess(surface, axle, prm)
+    prm = scenario("k", K_INITIAL_KMH, [surface], mass_kg=mass_kg, preset=preset).vehicle_params()
+    guess = _lock_demand_guess(surface, axle, prm, preset)
     hi = min(1.0, 2.0 * guess)
-    s = k_step(surface, axle, hi, period, mass_kg)
+    s = k_step(surface, axle, hi, period, mass_kg, preset)
     steps = [s]
     while not s["locked"] and hi < 1.0:  # the bracket must hold a locking step ...
         hi = min(1.0, 2.0 * hi)
-        s = k_step(surface, axle, hi, period, mass_kg)
+        s = k_step(surface, axle, hi, period, mass_kg, preset)
         steps.append(s)
     hi_locks = s["locked"]
     lo = hi
     if hi_locks:
         lo = 0.5 * guess
-        s = k_step(surface, axle, lo, period, mass_kg)
+        s = k_step(surface, axle, lo, period, mass_kg, preset)
         steps.append(s)
         while s["locked"]:  # ... and a non-locking one
             hi, lo = lo, 0.5 * lo
-            s = k_step(surface, axle, lo, period, mass_kg)
+            s = k_step(surface, axle, lo, period, mass_kg, preset)
             steps.append(s)
         for _ in range(K_BISECTIONS):
             mid = 0.5 * (lo + hi)
-            s = k_step(surface, axle, mid, period, mass_kg)
+            s = k_step(surface, axle, mid, period, mass_kg, preset)
             steps.append(s)
             if s["locked"]:
                 hi = mid
             else:
                 lo = mid
     for f in K_BELOW:
-        steps.append(k_step(surface, axle, f * lo, period, mass_kg))
+        steps.append(k_step(surface, axle, f * lo, period, mass_kg, preset))
     valid = [s for s in steps if not s["locked"]]
     t_m, used = mean_time(s["t_s"] for s in valid)
     best = min(valid, key=lambda s: s["t_s"])
@@ -335,13 +344,14 @@ def measure_k_axle(surface: str, axle: int, period: float = 0.005,
 
 
 def measure_k(surface: str, period: float = 0.005, mass_kg: float | None = None,
-              rolling=(ROLLING_NON_DRIVEN, ROLLING_NON_DRIVEN)) -> dict:
+              rolling=(ROLLING_NON_DRIVEN, ROLLING_NON_DRIVEN),
+              preset: str = DEFAULT_PRESET) -> dict:
     """k_f and k_r of Appendix 2 on `surface`; rolling: the (front, rear) axles' rolling
     resistance when unbraked (para. 1.1.4; the plant has no driveline: both non-driven)."""
-    prm = scenario("k", K_INITIAL_KMH, [surface], mass_kg=mass_kg).vehicle_params()
+    prm = scenario("k", K_INITIAL_KMH, [surface], mass_kg=mass_kg, preset=preset).vehicle_params()
     ax = Axles.of(prm)
-    front = measure_k_axle(surface, 0, period, mass_kg)
-    rear = measure_k_axle(surface, 1, period, mass_kg)
+    front = measure_k_axle(surface, 0, period, mass_kg, preset)
+    rear = measure_k_axle(surface, 1, period, mass_kg, preset)
     # para. 1.1.6: k rounded to three decimal places
     k_f = round(k_front(front["z_m"], ax, rolling[1]), 3)
     k_r = round(k_rear(rear["z_m"], ax, rolling[0]), 3)
@@ -360,6 +370,7 @@ class Setup:
     ecu: str = "fixed"
     calibration: object = None  # None: the project's default calibration
     mass_kg: float | None = None
+    preset: str = DEFAULT_PRESET  # plant/scenario.py PRESETS: the car and its plant
 
     def run(self, sc: Scenario, max_time: float = 120.0) -> Trace:
         """One braking run of this setup on scenario `sc` (full application from t = 0)."""
@@ -374,7 +385,7 @@ class Setup:
         """The calibration in force (the RunConfig default when None)."""
         if self.calibration is not None:
             return self.calibration
-        return RunConfig(scenario("cal", 50.0, ["dry"])).calibration
+        return RunConfig(scenario("cal", 50.0, ["dry"], preset=self.preset)).calibration
 
     @property
     def has_abs(self) -> bool:
@@ -391,13 +402,14 @@ def _abs_active(trace: Trace) -> float:
 
 def adhesion_row(setup: Setup, surface: str, low: bool, period: float) -> dict:
     """Para. 5.2 / Appendix 2 on one surface: k, z_AL, k_M, epsilon >= 0.75."""
-    k = measure_k(surface, period, setup.mass_kg)
+    k = measure_k(surface, period, setup.mass_kg, preset=setup.preset)
     ax = k["axles"]
     row = {"test": "adhesion-low" if low else "adhesion-high", "paragraph": "5.2, App. 2",
            "surface": surface, "k_f": k["k_f"], "k_r": k["k_r"],
            "t_m_front_s": round(k["front"]["t_m"], 4), "t_m_rear_s": round(k["rear"]["t_m"], 4),
            "k_steps": len(k["front"]["steps"]) + len(k["rear"]["steps"])}
-    tr = setup.run(scenario(f"zal-{surface}", ZAL_INITIAL_KMH, [surface], mass_kg=setup.mass_kg))
+    tr = setup.run(scenario(f"zal-{surface}", ZAL_INITIAL_KMH, [surface], mass_kg=setup.mass_kg,
+                            preset=setup.preset))
     row.update(lock_summary(tr))
     t_al = interval_time(tr.t, tr.v, *ZAL_SPEEDS_KMH)
     z_al = braking_rate(t_al, *ZAL_SPEEDS_KMH) if t_al else None
@@ -409,7 +421,7 @@ def adhesion_row(setup: Setup, surface: str, low: bool, period: float) -> dict:
     row["k_m"] = round(k_m, 3)
     # the same formula with the plant's own rolling resistance (none: the tyre model has
     # no rolling resistance), and k_M from the braked tyre's measured F_x / N
-    k0 = measure_k(surface, period, setup.mass_kg, rolling=(0.0, 0.0))
+    k0 = measure_k(surface, period, setup.mass_kg, rolling=(0.0, 0.0), preset=setup.preset)
     row["k_m_no_rolling"] = round(k_vehicle(k0["k_f"], k0["k_r"], z_for_km, ax), 3)
     row["k_m_tyre"] = round(k_vehicle(k["tyre_k_f"], k["tyre_k_r"], z_for_km, ax), 3)
     checks = []
@@ -448,7 +460,8 @@ def adhesion_row(setup: Setup, surface: str, low: bool, period: float) -> dict:
 def lock_row(setup: Setup, surface: str, v0_kmh: float, test: str) -> dict:
     """Para. 5.3.1: sudden full application from v0 on one surface; no directly controlled
     wheel may lock (brief locking and locking below 15 km/h allowed)."""
-    tr = setup.run(scenario(test, v0_kmh, [surface], mass_kg=setup.mass_kg))
+    tr = setup.run(scenario(test, v0_kmh, [surface], mass_kg=setup.mass_kg,
+                            preset=setup.preset))
     row = {"test": test, "paragraph": "5.3.1", "surface": surface, "v0_kmh": v0_kmh,
            "epsilon": None}
     row.update(lock_summary(tr))
@@ -459,7 +472,8 @@ def lock_row(setup: Setup, surface: str, v0_kmh: float, test: str) -> dict:
 def _passage_time(setup: Setup, first: str, v0_kmh: float, passage_kmh: float) -> float:
     """When the setup, braking on `first` alone from v0, passes `passage_kmh` (s)."""
     horizon = (v0_kmh - passage_kmh) * KMH / (0.05 * GRAVITY) + 1.0
-    tr = setup.run(scenario("pre", v0_kmh, [first], mass_kg=setup.mass_kg), max_time=horizon)
+    tr = setup.run(scenario("pre", v0_kmh, [first], mass_kg=setup.mass_kg,
+                            preset=setup.preset), max_time=horizon)
     t = crossing_time(tr.t, tr.v, passage_kmh * KMH)
     if t is None:
         raise RuntimeError(f"{setup.controller} on {first} never reached {passage_kmh} km/h")
@@ -473,7 +487,8 @@ def transition_row(setup: Setup, first: str, second: str, v0_kmh: float, passage
     wheelbase delay); no directly controlled wheel may lock. Low to high (high_km given):
     the deceleration must also reach 0.75 k_M,H g within RISE_LIMIT_S of the passage."""
     t_pass = _passage_time(setup, first, v0_kmh, passage_kmh)
-    tr = setup.run(scenario(test, v0_kmh, [first, second], [t_pass], mass_kg=setup.mass_kg))
+    tr = setup.run(scenario(test, v0_kmh, [first, second], [t_pass], mass_kg=setup.mass_kg,
+                            preset=setup.preset))
     row = {"test": test, "paragraph": "5.3.3" if high_km is not None else "5.3.2",
            "surface": f"{first}->{second}", "v0_kmh": v0_kmh, "passage_kmh": passage_kmh,
            "passage_s": round(t_pass, 3),
@@ -515,12 +530,13 @@ def energy_row(setup: Setup, surface: str, k_m_low: float) -> dict:
     lasting t = max(v_max / 7, 15 s), all directly controlled wheels under ABS control
     (ACTIVE, no lock) throughout. The depletion part (engine off, four stationary
     applications, the fifth at secondary-braking performance) needs a finite energy store,
-    which the plant's ideal supply and low-pressure accumulator do not have."""
+    which the plant's ideal supply does not have."""
     t_req = energy_time(V_MAX_KMH)
     cutoff = setup.cal.cutoff_speed
     # from at least 50 km/h; fast enough that the ABS is still above its cut-off after t
     v0 = max(50.0, math.ceil((cutoff + 1.15 * k_m_low * GRAVITY * t_req) / KMH / 5.0) * 5.0)
-    tr = setup.run(scenario("energy", v0, [surface], mass_kg=setup.mass_kg))
+    tr = setup.run(scenario("energy", v0, [surface], mass_kg=setup.mass_kg,
+                            preset=setup.preset))
     row = {"test": "energy", "paragraph": "5.1", "surface": surface, "v0_kmh": v0,
            "epsilon": None, "t_required_s": round(t_req, 2)}
     row.update(lock_summary(tr))
@@ -544,13 +560,14 @@ def energy_row(setup: Setup, surface: str, k_m_low: float) -> dict:
 
 
 def r13h_report(controller: str = "odafnc", reference: str = "table", ecu: str = "fixed",
-                calibration=None, only=None, high: str = "dry", low: str = "ice",
-                mass_kg: float | None = None) -> dict:
-    """The R13-H Annex 6 procedure for one controller: {"pass", "controller", "rows": [...]}.
+                calibration=None, only=None, high: str = "dry", low: str | None = None,
+                mass_kg: float | None = None, preset: str = DEFAULT_PRESET) -> dict:
+    """The R13-H Annex 6 procedure for one controller on `preset`'s car:
+    {"pass", "controller", "preset", "rows": [...]}.
 
     only: a subset of TESTS (names) to run, None for all; high / low: the surfaces
-    (low must give k_M <= 0.3, checked in its row). Rows carry epsilon (or None),
-    wheel_lock, pass and the measured values behind them."""
+    (low must give k_M <= 0.3, checked in its row; None: LOW_SURFACE of the preset). Rows
+    carry epsilon (or None), wheel_lock, pass and the measured values behind them."""
     runnable = ecu_controllers()
     if controller not in runnable:
         raise ValueError(f"R13-H: --controller must be one of {', '.join(runnable)}, got {controller!r}")
@@ -561,7 +578,10 @@ def r13h_report(controller: str = "odafnc", reference: str = "table", ecu: str =
     unknown = [n for n in names if n not in TESTS]
     if unknown:
         raise ValueError(f"unknown R13-H test(s) {', '.join(unknown)} (valid: {', '.join(TESTS)})")
-    setup = Setup(controller, reference, ecu, calibration, mass_kg)
+    if preset not in PRESETS:
+        raise ValueError(f"R13-H: unknown preset {preset!r} (valid: {', '.join(PRESETS)})")
+    low = LOW_SURFACE[preset] if low is None else low
+    setup = Setup(controller, reference, ecu, calibration, mass_kg, preset)
     period = setup.cal.period
     rows = []
     k_m = {}
@@ -569,7 +589,7 @@ def r13h_report(controller: str = "odafnc", reference: str = "table", ecu: str =
     def k_m_of(surface: str) -> float:
         # k_M at z = 0 for the transition checks (k_H, k_L of the surfaces), without ABS
         if surface not in k_m:
-            k = measure_k(surface, period, mass_kg)
+            k = measure_k(surface, period, mass_kg, preset=preset)
             k_m[surface] = round(k_vehicle(k["k_f"], k["k_r"], 0.0, k["axles"]), 3)
         return k_m[surface]
 
@@ -590,7 +610,7 @@ def r13h_report(controller: str = "odafnc", reference: str = "table", ecu: str =
                                        k_m_of(low), high_km=k_m_of(high)))
         elif name == "energy":
             rows.append(energy_row(setup, low, k_m_of(low)))
-    return {"pass": all(r["pass"] for r in rows), "controller": controller,
+    return {"pass": all(r["pass"] for r in rows), "controller": controller, "preset": preset,
             "reference": reference, "ecu": ecu if variants else None,
             "rows": rows, "not_simulated": NOT_SIMULATED}
 
@@ -601,7 +621,8 @@ NOT_SIMULATED = [
     "Appendix 3: the half vehicle has one wheel per axle, no left and right",
     "5.3.3 course keeping, stability and steerability: no lateral or yaw dynamics",
     "5.1 energy depletion (engine off, four stationary full applications, the fifth at "
-    "secondary-braking performance): the supply and the low-pressure accumulator are ideal",
+    "secondary-braking performance): the supply is ideal (on the paper's car the "
+    "low-pressure accumulator too)",
     "5.2 / 5.3 laden and unladen: one mass per run (mass_kg)",
     "4.x failure warning signal and electrical failure behaviour (docs/RELIABILITY.md covers "
     "the ECU's FAILSAFE)",
@@ -622,7 +643,8 @@ def markdown(report: dict) -> str:
     """The report as a Markdown table (one row per test) with a pass line."""
     head = ("| test | para. | surface | v0 / passage km/h | k_M | z_AL | epsilon | "
             "epsilon no RR / tyre | longest lock s | wheel lock | pass |")
-    lines = [f"**{report['controller']}**: {'PASS' if report['pass'] else 'FAIL'}", "",
+    lines = [f"**{report['controller']}**, preset {report['preset']}: "
+             f"{'PASS' if report['pass'] else 'FAIL'}", "",
              head, "|" + "---|" * 11]
     for r in report["rows"]:
         speed = r.get("v0_kmh")

@@ -9,7 +9,7 @@ from tools.cli import main
 
 
 def test_quick_campaign(capsys):
-    assert main(["campaign", "--quick", "--json"]) == 0
+    assert main(["campaign", "--quick", "--json", "--preset", "paper"]) == 0
     rows = {r["fault"]: r for r in json.loads(capsys.readouterr().out)["rows"]}
     assert list(rows)[0] == "nominal" and len(rows) == 8
     for r in rows.values():
@@ -54,21 +54,25 @@ def test_the_nominal_row_is_abs_sim_simulate(capsys):
     from tools.studies.campaign import row
     from tools.cli import main
 
-    assert main(["simulate", "--scenario", "paper", "--reference", "table", "--json"]) == 0
+    assert main(["simulate", "--scenario", "paper", "--preset", "paper", "--reference", "table", "--json"]) == 0
     simulate = json.loads(capsys.readouterr().out)
     assert row(None)["stopping_distance_m"] == simulate["stopping_distance_m"]
 
 
 def test_the_preset_reaches_every_row(capsys):
-    """`abs-sim campaign --preset realistic` brakes the compact car: its nominal row is
-    `simulate --preset realistic`, and differs from the paper car's."""
+    """`abs-sim campaign --preset realistic` brakes the compact car in memory and between the
+    processes: its nominal row is `simulate --preset realistic`, and differs from the paper
+    car's."""
     from tools.studies.campaign import campaign
 
     assert main(["simulate", "--scenario", "paper", "--preset", "realistic", "--reference",
                  "table", "--json"]) == 0
     simulate = json.loads(capsys.readouterr().out)
-    result = campaign((), preset="realistic")
+    result = campaign(("drop:0.05", "drop:0.05 (run)"), preset="realistic")
     assert result["preset"] == "realistic"
-    assert result["rows"][0]["stopping_distance_m"] == simulate["stopping_distance_m"]
+    nominal, memory, processes = result["rows"]
+    assert nominal["stopping_distance_m"] == simulate["stopping_distance_m"]
+    # the processes' row (the launcher, the plant and ECU processes) brakes the same car
+    assert processes["stopping_distance_m"] == memory["stopping_distance_m"]
     assert campaign((), preset="paper")["rows"][0]["stopping_distance_m"] != pytest.approx(
         simulate["stopping_distance_m"], rel=0.05)

@@ -7,7 +7,10 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
+from ecu.calibration import COMPACT_CALIBRATION
+from plant.params import CARS, DEFAULT_PARAMS
 from plant.realistic import make_plant
+from plant.scenario import PRESETS
 from tools.studies import r13h
 from tools.studies.r13h import (Axles, braking_rate, crossing_time, epsilon, interval_time, k_front,
                         k_rear, k_vehicle, lock_episodes, mean_time, r13h_report)
@@ -216,16 +219,42 @@ def test_adhesion_row_reports_the_cycling_of_the_zal_run(odafnc):
     assert "in the z_AL run, 45 -> 15 km/h" in r13h.markdown(odafnc)
 
 
-def test_the_realistic_preset_brakes_the_compact_car_on_its_low_surface():
-    """--preset realistic: the compact car (its wheel load and its ECU's cut-off), and snow as
-    the low-adhesion surface where the paper's car has ice (LOW_SURFACE)."""
+def test_the_realistic_preset_brakes_the_compact_car_on_its_low_surface(monkeypatch):
+    """--preset realistic: every run and every plant of the procedure is the compact car's,
+    with its ECU's calibration, and snow is the low-adhesion surface where the paper's car
+    has ice (LOW_SURFACE)."""
+    seen = []
+    real_run, real_plant = r13h.run, r13h.make_plant
+
+    def run(cfg):
+        seen.append(("run", cfg.scenario.car, cfg.calibration))
+        return real_run(cfg)
+
+    def make_plant(road, params, **kw):
+        seen.append(("plant", params.mass_kg, None))
+        return real_plant(road, params, **kw)
+
+    monkeypatch.setattr(r13h, "run", run)
+    monkeypatch.setattr(r13h, "make_plant", make_plant)
     rep = r13h_report("odafnc", only=("lock-low-40",), preset="realistic")
-    row = rep["rows"][0]
-    assert rep["preset"] == "realistic" and row["surface"] == "snow"
+    assert rep["preset"] == "realistic" and rep["rows"][0]["surface"] == "snow"
+    # one line-pressure step of the k measurement (Appendix 2) on the compact car's snow
+    step = r13h.k_step("snow", 0, 0.1, preset="realistic")
+    runs = [s for s in seen if s[0] == "run"]
+    plants = [s for s in seen if s[0] == "plant"]
+    assert runs and plants
+    assert all(car == "compact" and cal == COMPACT_CALIBRATION for _, car, cal in runs)
+    assert all(mass == CARS["compact"].mass_kg for _, mass, _ in plants)
+    # its tyre is the Magic Formula's snow (Burckhardt's peak about 0.19), not the paper's
+    # Dugoff snow: at 10 % of the supply the paper car's front tyre pulls F_x / N 0.24
+    assert not step["locked"] and 0.1 < step["tyre_ratio"] < 0.21
+    seen.clear()
     paper = r13h_report("odafnc", only=("lock-low-40",), preset="paper")
     assert paper["preset"] == "paper" and paper["rows"][0]["surface"] == "ice"
-    assert r13h.Setup(preset="realistic").cal != r13h.Setup(preset="paper").cal
-    k = r13h.scenario("k", 50.0, ["dry"], preset="realistic")
-    assert k.car == "compact" and r13h.scenario("k", 50.0, ["dry"]).car == "paper"
+    assert seen and all(s[1] in ("paper", DEFAULT_PARAMS.mass_kg) for s in seen)
     with pytest.raises(ValueError, match="unknown preset"):
         r13h_report("odafnc", only=("lock-low-40",), preset="nope")
+
+
+def test_every_preset_has_a_low_adhesion_surface():
+    assert set(r13h.LOW_SURFACE) == set(PRESETS)

@@ -32,6 +32,8 @@ def _do_campaign(args) -> int:
     if args.json:
         print(json.dumps(r))
     else:
+        if not args.markdown:  # the Markdown is docs/RELIABILITY.md's table, which says its car
+            print(f"scenario {r['scenario']}, preset {r['preset']}")
         print(campaign.markdown(r) if args.markdown else campaign.text(r))
     return 0 if not any(row["crashed"] for row in r["rows"]) else 1
 

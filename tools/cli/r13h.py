@@ -44,5 +44,5 @@ def add_subparser(subparsers) -> None:
                         + ")")
     p.add_argument("--only", action="append", choices=TESTS, metavar="TEST",
                    help=f"run only this test (repeatable): {', '.join(TESTS)}")
-    add_json(p, 'print {"pass", "controller", "rows": [...]} as JSON')
+    add_json(p, 'print {"pass", "controller", "preset", "rows": [...]} as JSON')
     p.set_defaults(func=_do_r13h)

@@ -135,7 +135,9 @@ RUN_IMPORTS = ("dbc.scaling", "ecu.settings", "ecu.firmware.calibration_q",
 
 
 def realtime_once(scenario_name: str = "paper") -> dict:
-    """One `simulate` run in this process (modules imported first, not timed): simulated s,
+    """One `simulate` run on the paper's car (the preset of the measurements in
+    docs/BENCHMARKS.md, whatever the scenario names) in this process (modules imported
+    first, not timed): simulated s,
     wall s of tools.harness.closedloop.run and their ratio; `imported_in_run`: the modules still
     imported inside the timed run (none expected)."""
     for name in RUN_IMPORTS:

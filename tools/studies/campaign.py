@@ -89,7 +89,8 @@ def _result_row(label: str, trace) -> dict:
 def process_row(fault: str, scenario: str = "paper", seed: int = 1, label: str | None = None,
                 secoc: bool = True, controller: str = "odafnc", ecu: str = ECU,
                 preset: str | None = None) -> dict:
-    """One `abs-sim run` with a bus fault (lockstep) or a process killed at a simulated time."""
+    """One `abs-sim run` with a bus fault (lockstep) or a process killed at a simulated time,
+    on `preset` (None: the scenario's own, else the default)."""
     f = parse_fault(fault)
     label = label or fault
     work = Path(tempfile.mkdtemp(prefix="abs-campaign-"))

@@ -70,8 +70,9 @@ def parse(argv):
                    help="s of the run before the brake application (the scenario's cruise_s, "
                         "in whole periods as the plant counts them): fault start times count "
                         "from the brake (abs-sim run passes it)")
-    p.add_argument("--calibration", choices=tuple(CAR_CALIBRATIONS), default="paper",
-                   help="the car the ECU is calibrated for (its nominal model; default: paper)")
+    p.add_argument("--calibration", choices=tuple(CAR_CALIBRATIONS), default="compact",
+                   help="the car the ECU is calibrated for (its nominal model; default: compact, "
+                        "the default preset's car; abs-sim run passes its scenario's)")
     p.add_argument("--ecu-set", action="append", default=[], metavar="NAME=VALUE",
                    help="override one calibration value in its SI unit (repeatable; ecu/settings.py)")
     p.add_argument("--reference", type=reference, default="onboard",

@@ -40,9 +40,10 @@ PRESETS: dict[str, Preset] = {p.name: p for p in (
     Preset("realistic", "compact", 200.0, "a compact car on the Magic Formula tyre with a "
            "production modulator, the driver's pedal rising over 200 ms"),
 )}
-#: The preset of a scenario that names none: the paper's until the ODAFNC holds its targets
-#: on the realistic car (docs/REPRODUCTION.md, "On the realistic car").
-DEFAULT_PRESET = "paper"
+#: The preset of a scenario that names none: the realistic car, on which the bench tells
+#: controllers apart (docs/REPRODUCTION.md, "On the realistic car"); the paper's plant is
+#: `--preset paper`, which abs-sim reproduce uses.
+DEFAULT_PRESET = "realistic"
 
 def _orifice_mm(diameter_mm: float) -> float:
     """C_d A sqrt(2 / rho) (m^3/(s Pa^0.5)) of a valve orifice of this diameter in mm."""

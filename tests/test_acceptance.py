@@ -25,7 +25,7 @@ def paper_runs():
     from tools.harness.closedloop import RunConfig, run
     from tools.analysis.kpi import trace_kpis
 
-    base = RunConfig(load_scenario("paper"))
+    base = RunConfig(load_scenario("paper", "paper"))
     return {
         name: trace_kpis(run(replace(base, **kw)))
         for name, kw in {
@@ -36,7 +36,7 @@ def paper_runs():
 
 
 def test_simulate_json_has_the_keys(capsys):
-    k = simulate_json(capsys, "--scenario", "paper")
+    k = simulate_json(capsys, "--scenario", "paper", "--preset", "paper")
     for key in ("stopping_distance_m", "stopping_time_s", "slip_rms_error", "wheel_lock_s",
                 "scenario", "controller", "reference"):
         assert key in k
@@ -59,8 +59,8 @@ def test_paper_odafnc_within_five_percent_of_the_limit(paper_runs):
 
 
 @pytest.mark.parametrize("args, needle", [
-    (["--scenario", "no-such-scenario"], "unknown built-in scenario"),
-    (["--scenario", "missing.toml"], "missing.toml"),
+    (["--scenario", "no-such-scenario", "--preset", "paper"], "unknown built-in scenario"),
+    (["--scenario", "missing.toml", "--preset", "paper"], "missing.toml"),
     (["--reference", "fixed:abc"], "fixed:X"),
     (["--controller", "pid"], "invalid choice"),
 ])
@@ -76,7 +76,7 @@ def test_bad_scenario_file_names_the_key(tmp_path):
     bad = tmp_path / "bad.toml"
     bad.write_text('name = "x"\nv0 = 20.0\n[[segment]]\nsurface = "dry"\nduration = -1.0\n'
                    '[[segment]]\nsurface = "ice"\n')
-    proc = subprocess.run([sys.executable, "-m", "tools.cli", "simulate", "--scenario", str(bad)],
+    proc = subprocess.run([sys.executable, "-m", "tools.cli", "simulate", "--scenario", str(bad), "--preset", "paper"],
                           capture_output=True, text=True, timeout=60)
     assert proc.returncode == 2
     assert "segment[0].duration" in proc.stderr
@@ -84,8 +84,8 @@ def test_bad_scenario_file_names_the_key(tmp_path):
 
 
 def test_fixed_and_float_ecu_agree_through_the_cli(capsys):
-    fixed = simulate_json(capsys, "--scenario", "paper", "--ecu", "fixed")
-    flt = simulate_json(capsys, "--scenario", "paper", "--ecu", "float")
+    fixed = simulate_json(capsys, "--scenario", "paper", "--preset", "paper", "--ecu", "fixed")
+    flt = simulate_json(capsys, "--scenario", "paper", "--preset", "paper", "--ecu", "float")
     assert (fixed["ecu"], flt["ecu"]) == ("fixed", "float")
     rel = abs(fixed["stopping_distance_m"] / flt["stopping_distance_m"] - 1.0)
     assert rel <= 0.005

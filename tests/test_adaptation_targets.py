@@ -49,7 +49,7 @@ def mismatched_paper(brake_factor: float, inertia_factor: float):
     """The paper scenario on a car whose brake gain and wheel inertia differ from the ECU's."""
     cal = DEFAULT_CALIBRATION
     return parse_scenario({
-        "name": "paper-mismatched", "v0": 33.33,
+        "name": "paper-mismatched", "v0": 33.33, "preset": "paper",
         "brake_gain_nm_per_bar": cal.brake_gain * 1e5 * brake_factor,
         "wheel_inertia_kgm2": cal.wheel_inertia * inertia_factor,
         "segment": [{"surface": "dry", "duration": 2.1}, {"surface": "wet", "duration": 1.15},
@@ -58,7 +58,7 @@ def mismatched_paper(brake_factor: float, inertia_factor: float):
 
 @pytest.fixture(scope="module")
 def paper():
-    return load_scenario("paper")
+    return load_scenario("paper", "paper")
 
 
 @pytest.fixture(scope="module")

@@ -30,7 +30,7 @@ from tools.harness.faults import ADVERSARIAL, FaultError, parse_fault
 from tools.analysis.kpi import trace_kpis
 from tests.test_system import _children_of, _cli_start, _finish, _wait_until
 
-PAPER = RunConfig(load_scenario("paper"), "odafnc", "table", "fixed")
+PAPER = RunConfig(load_scenario("paper", "paper"), "odafnc", "table", "fixed")
 NOMINAL = 82.48167618565512  # m, abs-sim simulate --scenario paper (issue 12 sensors and estimate, after issue 9's law)
 GOLDEN = Path(__file__).parent / "data" / "golden_ecu.log"
 ID = {m.name: m.frame_id for m in Codec().db.messages}
@@ -119,7 +119,7 @@ def test_replay_sends_the_recorded_genuine_frames_in_order_from_start():
 
 
 def test_follow_in_run_equals_simulate(tmp_path):
-    done = _finish(_cli_start(["run", "--scenario", "paper", "--reference", "table", "--fault",
+    done = _finish(_cli_start(["run", "--scenario", "paper", "--preset", "paper", "--reference", "table", "--fault",
                                "follow:VALVE_CMD:2", "--seed", "1", "--json", "--log",
                                str(tmp_path / "run.log")], tmp_path))
     r = done.json()
@@ -129,7 +129,7 @@ def test_follow_in_run_equals_simulate(tmp_path):
     assert r["third_node"]["accepted"]["plant"] == trace.meta["third_node"]["accepted"]["plant"] == {}
     from tools.cli import main
 
-    assert main(["inspect", str(tmp_path / "run.log"), "--json"]) == 0
+    assert main(["inspect", str(tmp_path / "run.log"), "--preset", "paper", "--json"]) == 0
 
 
 def _free_port() -> int:
@@ -160,7 +160,7 @@ def _live_run(tmp_path, attack, *argv):
     """`abs-sim run --json` of the paper stop with `attack(bus, proc)` run by a plain python-can
     client on its hub once the run has started: (the finished run, what attack returned)."""
     port = _free_port()
-    proc = _cli_start(["run", "--scenario", "paper", "--json", "--hub-port", str(port),
+    proc = _cli_start(["run", "--scenario", "paper", "--preset", "paper", "--json", "--hub-port", str(port),
                        "--log", str(tmp_path / "run.log"), *argv], tmp_path)
     try:
         work = _wait_until(lambda: list(tmp_path.glob("abs-run-*")), 60, "the work directory")[0]
@@ -227,7 +227,7 @@ def test_forged_ecu_reports_at_the_worst_moment_leave_the_stop_bit_identical(tmp
     assert len(sent) == 7
     assert done.rc == 0, done.err
     r = json.loads(done.out)
-    nominal = _simulate_kpis("--scenario", "paper")
+    nominal = _simulate_kpis("--scenario", "paper", "--preset", "paper")
     assert {k: r.get(k) for k in KPI_KEYS} == {k: nominal.get(k) for k in KPI_KEYS}
     assert r["plant_fallback_periods"] == 0 and r["stale_commands_refused"] == 0
     # each forged secured frame failed SecOC once (a MAC of other data, or, when the genuine
@@ -263,7 +263,7 @@ def test_an_earlier_runs_frames_replayed_through_the_hub_never_give_a_silent_res
     assert sent > 1000, "the replay did not reach the run"
     assert done.rc == 1, done.err
     r = json.loads(done.out)
-    nominal = _simulate_kpis("--scenario", "paper", "--reference", "table")
+    nominal = _simulate_kpis("--scenario", "paper", "--preset", "paper", "--reference", "table")
     assert {k: r.get(k) for k in KPI_KEYS} == {k: nominal.get(k) for k in KPI_KEYS}
     assert abs(r["stopping_distance_m"] / NOMINAL - 1) < 1e-9
     assert r["plant_fallback_periods"] == 0 and r["stale_commands_refused"] == 0

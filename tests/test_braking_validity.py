@@ -24,7 +24,7 @@ HELD_OUT = tuple(sorted(str(p) for p in (Path(__file__).parent / "data" / "scena
 
 
 def _kpis(spec: str, **kw) -> dict:
-    cfg = RunConfig(load_scenario(spec), ecu="fixed", max_time=60.0, **kw)
+    cfg = RunConfig(load_scenario(spec, "paper"), ecu="fixed", max_time=60.0, **kw)
     return trace_kpis(run(cfg))
 
 

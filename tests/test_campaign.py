@@ -56,7 +56,7 @@ def test_the_nominal_row_is_abs_sim_simulate(capsys):
 
     assert main(["simulate", "--scenario", "paper", "--preset", "paper", "--reference", "table", "--json"]) == 0
     simulate = json.loads(capsys.readouterr().out)
-    assert row(None)["stopping_distance_m"] == simulate["stopping_distance_m"]
+    assert row(None, preset="paper")["stopping_distance_m"] == simulate["stopping_distance_m"]
 
 
 def test_the_preset_reaches_every_row(capsys):

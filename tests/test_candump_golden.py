@@ -154,7 +154,7 @@ def test_the_period_functions_put_the_logged_frames_on_the_wire(path, specs, see
     """The plant node and the ECU node through one BusLink (the in-memory bus of simulate):
     the third node's, the plant's and the ECU's frames of every period, in the log's order."""
     logged = [(can_id(m), bytes(m.data)) for m in can.LogReader(str(path))]
-    plant = PlantNode(load_scenario("paper"), "table", DEFAULT_CALIBRATION.period)
+    plant = PlantNode(load_scenario("paper", "paper"), "table", DEFAULT_CALIBRATION.period)
     ecu = EcuNode("fixed", DEFAULT_CALIBRATION)
     link = BusLink(tuple(parse_fault(x) for x in specs), seed, plant.codec.db, DEFAULT_CALIBRATION.period)
     wire, frames, k = [], plant.outgoing(), 0

@@ -111,7 +111,7 @@ def test_tables_are_plain_off_a_terminal_and_styled_on_one():
 
 
 def test_piped_simulate_text_has_no_escape_codes():
-    r = subprocess.run([sys.executable, "-m", "tools.cli", "simulate", "--scenario", "paper"],
+    r = subprocess.run([sys.executable, "-m", "tools.cli", "simulate", "--scenario", "paper", "--preset", "paper"],
                        cwd=ROOT, capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stderr
     assert "\x1b" not in r.stdout + r.stderr

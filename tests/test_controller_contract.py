@@ -278,7 +278,7 @@ class AbsContract:
 
     def test_no_wheel_lock_above_the_cutoff(self, abs_scenario: str):
         spec = self.SPEC
-        cfg = RunConfig(load_scenario(abs_scenario), spec.family, "table", spec.variant or "fixed")
+        cfg = RunConfig(load_scenario(abs_scenario, "paper"), spec.family, "table", spec.variant or "fixed")
         trace = run(cfg)
         k = trace_kpis(trace)
         assert trace.stopped

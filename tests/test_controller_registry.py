@@ -148,7 +148,7 @@ def test_a_registered_controller_runs_in_simulate(capsys):
     registry.register(pid_slip.SPEC)
     try:
         assert "pid-slip" in controller_names()
-        assert main(["simulate", "--controller", "pid-slip", "--scenario", "wet-to-dry-60",
+        assert main(["simulate", "--controller", "pid-slip", "--scenario", "wet-to-dry-60", "--preset", "paper",
                      "--json"]) == 0
         k = json.loads(capsys.readouterr().out)
         assert k["controller"] == "pid-slip" and k["wheel_lock_s"] == 0.0

@@ -18,7 +18,7 @@ from tools.harness.faults import FaultError, FaultInjector, ThirdNode, parse_fau
 from tools.analysis.kpi import trace_kpis
 from tools.harness.link import BusLink
 
-PAPER = RunConfig(load_scenario("paper"))
+PAPER = RunConfig(load_scenario("paper", "paper"))
 
 
 def faulty(*specs, seed=0, secoc=True):
@@ -327,7 +327,7 @@ def test_the_flood_model_takes_the_bus_bit_rate(short_toml):
     """flood:0x000:4000 (20 frames of 135 bits per 5 ms) fills a 500 kbit/s bus (2500 bits a
     period): every plant frame is starved and the ECU never answers. At 1 Mbit/s it all fits and
     the stop is the fault-free one. simulate's default is 500 kbit/s."""
-    short = RunConfig(load_scenario(short_toml), ecu="fixed")
+    short = RunConfig(load_scenario(short_toml, "paper"), ecu="fixed")
     flood = (parse_fault("flood:0x000:4000"),)
     assert RunConfig(short.scenario).bitrate == 500_000
     slow = run(replace(short, faults=flood))
@@ -374,7 +374,7 @@ def _port_and_plant(faults, key):
 
     link = BusLink(tuple(parse_fault(s) for s in faults), 0, Codec().db)
     ecu = EcuNode("fixed", CAL, codec=Codec(key=key), key=key)
-    plant = PlantNode(load_scenario("paper"), "table", 0.005, codec=Codec(key=key), key=key)
+    plant = PlantNode(load_scenario("paper", "paper"), "table", 0.005, codec=Codec(key=key), key=key)
     return EcuPort(ecu, link), link, plant
 
 

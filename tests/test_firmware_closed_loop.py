@@ -46,7 +46,7 @@ ACTIVE = 1
 
 @pytest.fixture(scope="module")
 def paper():
-    return load_scenario("paper")
+    return load_scenario("paper", "paper")
 
 
 @pytest.fixture(scope="module")

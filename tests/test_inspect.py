@@ -40,7 +40,7 @@ def _run_with_fault(tmp_path: Path, fault: str, name: str, *extra: str) -> tuple
     scenario = tmp_path / "short-dry.toml"
     scenario.write_text(SCENARIO)
     log = tmp_path / name
-    r = _cli("run", "--scenario", str(scenario), "--reference", "table", "--fault", fault,
+    r = _cli("run", "--scenario", str(scenario), "--preset", "paper", "--reference", "table", "--fault", fault,
              "--log", str(log), "--json", *extra, timeout=120)
     assert r.returncode == 0, r.stderr
     return log, json.loads(r.stdout)
@@ -53,7 +53,7 @@ def system_run(tmp_path_factory):
     scenario = tmp / "short-dry.toml"
     scenario.write_text(SCENARIO)
     log = tmp / "r.log"
-    r = _cli("run", "--scenario", str(scenario), "--reference", "table", "--log", str(log),
+    r = _cli("run", "--scenario", str(scenario), "--preset", "paper", "--reference", "table", "--log", str(log),
              "--json", timeout=120)
     assert r.returncode == 0, r.stderr
     kpi = json.loads(r.stdout.strip().splitlines()[-1])
@@ -63,7 +63,7 @@ def system_run(tmp_path_factory):
 @pytest.fixture(scope="module")
 def inspected(system_run):
     log, _ = system_run
-    return inspect_log.inspect_log(log)
+    return inspect_log.inspect_log(log, preset="paper")
 
 
 # --- a real run ------------------------------------------------------------------------------
@@ -91,7 +91,7 @@ def test_stopping_distance_within_one_percent_of_the_run(system_run, inspected):
 
 def test_json_has_the_keys_of_simulate(system_run, capsys):
     log, run_kpi = system_run
-    assert main(["inspect", str(log), "--json"]) == 0
+    assert main(["inspect", str(log), "--preset", "paper", "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
     assert KPI_KEYS <= set(out) and set(run_kpi) <= set(out)
     assert set(out["slip_rms_error"]) == {"front", "rear"}
@@ -108,11 +108,11 @@ def test_an_onboard_log_has_no_reference_to_compare(tmp_path):
     scenario = tmp_path / "short-dry.toml"
     scenario.write_text(SCENARIO)
     log = tmp_path / "onboard.log"
-    r = _cli("run", "--scenario", str(scenario), "--log", str(log), "--json", timeout=120)
+    r = _cli("run", "--scenario", str(scenario), "--preset", "paper", "--log", str(log), "--json", timeout=120)
     assert r.returncode == 0, r.stderr
     run_kpi = json.loads(r.stdout.strip().splitlines()[-1])
     assert run_kpi["reference"] == "onboard"
-    rep = inspect_log.inspect_log(log).report
+    rep = inspect_log.inspect_log(log, preset="paper").report
     assert rep["reference"] == "onboard" and rep["controller"] == "odafnc"
     assert rep["slip_rms_error"] == {"front": None, "rear": None}
     assert rep["slip_overshoot_at_jumps"] is None
@@ -122,6 +122,25 @@ def test_an_onboard_log_has_no_reference_to_compare(tmp_path):
                                                            rel=0.1, abs=1e-3)
 
 
+def test_a_realistic_run_is_inspected_with_its_cars_wheel_radius(tmp_path):
+    """The log has the wheels' omega, not the car's radius: inspect takes it from --preset
+    (the default, realistic: 0.31 m), so its slip RMS error is the run's; with the paper
+    car's 0.30 m every slip would be 3 % of the speed off."""
+    scenario = tmp_path / "short-dry.toml"
+    scenario.write_text(SCENARIO)
+    log = tmp_path / "realistic.log"
+    r = _cli("run", "--scenario", str(scenario), "--reference", "table", "--log", str(log),
+             "--json", timeout=120)
+    assert r.returncode == 0, r.stderr
+    run_kpi = json.loads(r.stdout.strip().splitlines()[-1])
+    right = inspect_log.inspect_log(log).report
+    wrong = inspect_log.inspect_log(log, preset="paper").report
+    for wheel in ("front", "rear"):
+        err = {k: abs(r["slip_rms_error"][wheel] - run_kpi["slip_rms_error"][wheel])
+               for k, r in (("right", right), ("wrong", wrong))}
+        assert err["right"] < 5e-4 < err["wrong"] and err["wrong"] > 4 * err["right"], err
+
+
 def test_a_log_with_a_drive_before_the_stop_counts_the_stop_from_the_brake(tmp_path):
     """`cruise_s`: the log holds 1 s of periods before the brake, without PLANT_TRUTH_B (whose
     SimTime starts at the brake): inspect puts them at negative times and measures the stop
@@ -129,10 +148,10 @@ def test_a_log_with_a_drive_before_the_stop_counts_the_stop_from_the_brake(tmp_p
     scenario = tmp_path / "cruise.toml"
     scenario.write_text(SCENARIO.replace('v0 = 12.0', 'v0 = 12.0\ncruise_s = 1.0'))
     log = tmp_path / "cruise.log"
-    r = _cli("run", "--scenario", str(scenario), "--log", str(log), "--json", timeout=120)
+    r = _cli("run", "--scenario", str(scenario), "--preset", "paper", "--log", str(log), "--json", timeout=120)
     assert r.returncode == 0, r.stderr
     run_kpi = json.loads(r.stdout.strip().splitlines()[-1])
-    rep = inspect_log.inspect_log(log).report
+    rep = inspect_log.inspect_log(log, preset="paper").report
     assert rep["time_axis"]["offset_periods"] == -200 and rep["time_axis"]["consistent"]
     assert rep["stopping_distance_m"] == pytest.approx(run_kpi["stopping_distance_m"], rel=0.01)
     assert rep["stopping_time_s"] == pytest.approx(run_kpi["stopping_time_s"], abs=0.006)
@@ -166,7 +185,7 @@ def test_asc_and_blf_logs_are_read(system_run, inspected, tmp_path, suffix):
     for msg in can.LogReader(str(log)):
         writer.on_message_received(msg)
     writer.stop()
-    r = inspect_log.inspect_log(other).report
+    r = inspect_log.inspect_log(other, preset="paper").report
     ref = inspected.report
     assert r["log"]["format"] == suffix
     assert {m["name"]: m["count"] for m in r["messages"]} == \
@@ -178,7 +197,7 @@ def test_asc_and_blf_logs_are_read(system_run, inspected, tmp_path, suffix):
 def test_csv_and_plots_are_written(system_run, inspected, tmp_path, capsys):
     log, _ = system_run
     csv_path, plot_dir = tmp_path / "signals.csv", tmp_path / "figs"
-    assert main(["inspect", str(log), "--csv", str(csv_path), "--plot", str(plot_dir)]) == 0
+    assert main(["inspect", str(log), "--preset", "paper", "--csv", str(csv_path), "--plot", str(plot_dir)]) == 0
     out = capsys.readouterr().out
     assert "WHEEL_SPEEDS" in out and "stopping distance" in out
     rows = csv_path.read_text().splitlines()
@@ -255,7 +274,7 @@ def _hand_log(path: Path) -> None:
 def test_hand_made_log_counts(tmp_path):
     log = tmp_path / "hand.log"
     _hand_log(log)
-    r = inspect_log.inspect_log(log).report
+    r = inspect_log.inspect_log(log, preset="paper").report
     m = {row["name"]: row for row in r["messages"]}
     assert m["WHEEL_SPEEDS"]["count"] == N
     assert m["REFERENCE_SLIP"]["count"] == N - 1 - len(GAP)
@@ -328,7 +347,7 @@ def _damaged(kind: str, src: Path, tmp: Path) -> tuple[Path, str]:
 def test_damaged_log_exits_2_with_one_line(system_run, tmp_path, kind):
     log, _ = system_run
     path, pattern = _damaged(kind, log, tmp_path)
-    r = _cli("inspect", str(path))
+    r = _cli("inspect", str(path), "--preset", "paper")
     assert r.returncode == 2, (r.stdout, r.stderr)
     assert "Traceback" not in r.stderr
     assert r.stderr.startswith("abs-sim: error: ") and len(r.stderr.strip().splitlines()) == 1
@@ -344,7 +363,7 @@ def test_asc_with_a_foreign_line_is_read_with_a_warning(system_run, tmp_path):
     writer.stop()
     lines = asc.read_text().splitlines(keepends=True)
     asc.write_text("".join(lines[:40]) + "some foreign event\n" + "".join(lines[40:]))
-    r = inspect_log.inspect_log(asc).report
+    r = inspect_log.inspect_log(asc, preset="paper").report
     assert any(":41: line ignored" in w for w in r["warnings"]), r["warnings"]
     assert r["stopping_distance_m"] is not None
 
@@ -355,7 +374,7 @@ def test_a_spoofed_run_shows_the_second_sender_and_the_failsafe_reason(tmp_path)
     second sender and shows the FAILSAFE with its reason and the ECU's SuspectEpisodes."""
     log, run_kpi = _run_with_fault(tmp_path, "spoof:WHEEL_SPEEDS:0.2", "spoof.log", "--no-secoc")
     assert run_kpi["failsafe_entries"] == 1
-    rep = inspect_log.inspect_log(log).report
+    rep = inspect_log.inspect_log(log, preset="paper").report
     ws = next(m for m in rep["messages"] if m["name"] == "WHEEL_SPEEDS")
     assert ws["second_sender_episodes"] == 1 and ws["wrong_sequence"] + ws["repeated"] > 10
     assert any("a second sender on 0x100" in w for w in rep["warnings"])
@@ -370,7 +389,7 @@ def test_with_secoc_a_spoofed_run_stays_active_and_ecu_rx_stats_count_the_reject
     spoofed frames carry no FV/MAC."""
     log, run_kpi = _run_with_fault(tmp_path, "spoof:WHEEL_SPEEDS:0.2", "spoof.log")
     assert run_kpi["failsafe_entries"] == 0 and run_kpi["secoc"] is True
-    rep = inspect_log.inspect_log(log).report
+    rep = inspect_log.inspect_log(log, preset="paper").report
     stats = rep["ecu_rx_stats"]
     assert stats["AuthErrors"] + stats["FreshnessErrors"] > 0 and stats["SuspectEpisodes"] == 0
     assert rep["failsafe_entries"] == []
@@ -384,7 +403,7 @@ def test_a_fuzzed_log_still_gives_the_run_s_kpis(tmp_path):
     the unprotected PLANT_TRUTH_B is out of step and not used, so the time axis and the
     stopping distance are the run's."""
     log, run_kpi = _run_with_fault(tmp_path, "fuzz:20000", "fuzz.log")
-    ins = inspect_log.inspect_log(log)
+    ins = inspect_log.inspect_log(log, preset="paper")
     rep = ins.report
     assert abs(rep["stopping_distance_m"] / run_kpi["stopping_distance_m"] - 1) < 0.01
     assert rep["time_axis"]["simtime_max_deviation_ms"] <= 10.0
@@ -407,10 +426,10 @@ def test_timestamps_going_backwards_are_warned_about(system_run, tmp_path):
     log, _ = system_run
     bad = tmp_path / "back.log"
     _retime(log, bad, lambda i, ts: f"{float(ts) - 5.0:.6f}" if i in (40, 41, 300) else ts)
-    warnings = inspect_log.inspect_log(bad).report["warnings"]
+    warnings = inspect_log.inspect_log(bad, preset="paper").report["warnings"]
     hits = [w for w in warnings if "timestamps go backwards 2 time(s)" in w]
     assert hits and "back.log:41" in hits[0], warnings
-    assert not any("go backwards" in w for w in inspect_log.inspect_log(log).report["warnings"])
+    assert not any("go backwards" in w for w in inspect_log.inspect_log(log, preset="paper").report["warnings"])
 
 
 @pytest.mark.parametrize("value", ["nan", "inf"])
@@ -418,7 +437,7 @@ def test_non_finite_timestamps_give_a_warning_and_valid_json(system_run, tmp_pat
     log, _ = system_run
     bad = tmp_path / f"{value}.log"
     _retime(log, bad, lambda i, ts: value if i in (10, 200) else ts)
-    r = _cli("inspect", str(bad), "--json")
+    r = _cli("inspect", str(bad), "--preset", "paper", "--json")
     assert r.returncode == 0, r.stderr
     report = json.loads(r.stdout, parse_constant=lambda c: pytest.fail(f"{c} is not JSON"))
     assert any("2 frame(s) with a timestamp that is not finite" in w for w in report["warnings"])
@@ -443,7 +462,7 @@ def test_an_asc_without_end_triggerblock_is_read_with_a_warning(system_run, insp
     assert lines[-1].lower().startswith("end triggerblock")
     cut = tmp_path / "cut.asc"
     cut.write_text("".join(lines[:-1]))
-    r = inspect_log.inspect_log(cut).report
+    r = inspect_log.inspect_log(cut, preset="paper").report
     assert any(f"cut.asc:{len(lines) - 1}: no 'End TriggerBlock'" in w for w in r["warnings"]), \
         r["warnings"]
     assert r["log"]["frames"] == inspected.report["log"]["frames"]
@@ -457,7 +476,7 @@ def test_log2asc_output_is_read(system_run, inspected, tmp_path):
     asc = tmp_path / "converted.asc"
     subprocess.run(["log2asc", "-I", str(log), "-O", str(asc), "vcan0"], check=True, timeout=60)
     assert "End TriggerBlock" not in asc.read_text()
-    r = _cli("inspect", str(asc), "--json")
+    r = _cli("inspect", str(asc), "--preset", "paper", "--json")
     assert r.returncode == 0, r.stderr
     rep = json.loads(r.stdout)
     assert any("no 'End TriggerBlock'" in w for w in rep["warnings"])
@@ -475,7 +494,7 @@ def test_a_dead_ecu_is_not_active(tmp_path):
     from ecu.firmware.mode import ACTIVE
 
     log, run_kpi = _run_with_fault(tmp_path, "kill:ecu@0.4", "dead.log")
-    ins = inspect_log.inspect_log(log)
+    ins = inspect_log.inspect_log(log, preset="paper")
     rep = ins.report
     *_, dead = rep["mode_changes"]
     assert (dead["from"], dead["to"]) == ("ACTIVE", "NONE"), rep["mode_changes"]
@@ -489,13 +508,13 @@ def test_a_dead_ecu_is_not_active(tmp_path):
     for wheel in ("front", "rear"):
         assert rep["slip_rms_error"][wheel] == pytest.approx(run_kpi["slip_rms_error"][wheel],
                                                              rel=0.1, abs=3e-4)
-    text = _cli("inspect", str(log)).stdout
+    text = _cli("inspect", str(log), "--preset", "paper").stdout
     assert re.search(r"ACTIVE +NONE +no ECU_DIAG within its timeout", text), text
 
 
 def test_csv_into_a_missing_folder_is_one_line(system_run, tmp_path):
     log, _ = system_run
-    r = _cli("inspect", str(log), "--csv", str(tmp_path / "nothere" / "s.csv"))
+    r = _cli("inspect", str(log), "--preset", "paper", "--csv", str(tmp_path / "nothere" / "s.csv"))
     assert r.returncode == 2 and "Traceback" not in r.stderr
     assert len(r.stderr.strip().splitlines()) == 1
     assert re.search(r"nothere.* does not exist", r.stderr), r.stderr
@@ -507,7 +526,7 @@ def test_piped_text_is_plain_and_its_columns_never_run_together(system_run, tmp_
     from tools.analysis.inspection.report import MESSAGE_COLUMNS
 
     log, _ = system_run
-    r = _cli("inspect", str(log))
+    r = _cli("inspect", str(log), "--preset", "paper")
     assert r.returncode == 0, r.stderr
     assert "\x1b" not in r.stdout
     lines = r.stdout.splitlines()
@@ -528,7 +547,7 @@ def test_a_log_of_two_runs_is_refused_in_one_line(tmp_path):
     two = tmp_path / "two.log"
     two.write_text(golden + golden)
     second = len(golden.splitlines()) + 1
-    done = subprocess.run([sys.executable, "-m", "tools.cli", "inspect", str(two)], cwd=ROOT,
+    done = subprocess.run([sys.executable, "-m", "tools.cli", "inspect", str(two), "--preset", "paper"], cwd=ROOT,
                           capture_output=True, text=True, timeout=120)
     assert done.returncode == 2 and done.stdout == ""
     assert done.stderr.startswith(f"abs-sim: error: {two}: holds 2 runs") and "Traceback" not in done.stderr

@@ -72,7 +72,7 @@ def test_tanh_solves_eq_43(y_from, y_to):
 
 
 def test_table_reference_on_the_paper_road():
-    road = load_scenario("paper").road()
+    road = load_scenario("paper", "paper").road()
     checks = []  # (time, expected y_m, tolerance)
     checks.append((0.0, 0.28, 0.0))
     for start, before, after in zip(road.starts[1:], (0.28, 0.25, 0.13), (0.25, 0.13, 0.10)):
@@ -89,7 +89,7 @@ def test_table_reference_on_the_paper_road():
 
 
 def test_fixed_reference_is_constant():
-    ref = ReferenceSlip(load_scenario("paper").road(), "fixed:0.2")
+    ref = ReferenceSlip(load_scenario("paper", "paper").road(), "fixed:0.2")
     assert {ref.update(t, 20.0) for t in (0.0, 2.2, 5.0)} == {0.2}
 
 

@@ -26,14 +26,14 @@ def _args(**kw):
 
 
 def test_json_always_has_failsafe_fallback_and_missed_cycles(capsys):
-    assert main(["simulate", "--scenario", "paper", "--json"]) == 0
+    assert main(["simulate", "--scenario", "paper", "--preset", "paper", "--json"]) == 0
     k = json.loads(capsys.readouterr().out)
     assert (k["failsafe_entries"], k["plant_fallback_periods"], k["missed_cycles"]) == (0, 0, 0)
     assert k["ecu_answered"] is True
 
 
 def test_a_failsafe_without_an_injected_fault_exits_1_with_a_warning(capsys):
-    cfg = RunConfig(load_scenario("paper"), ecu="fixed",
+    cfg = RunConfig(load_scenario("paper", "paper"), ecu="fixed",
                     faults=(parse_fault("burst:PLANT:2:0.1"),), max_time=30.0)
     trace = run(cfg)
     assert trace.meta["failsafe_entries"] == 1
@@ -48,7 +48,7 @@ def test_a_failsafe_without_an_injected_fault_exits_1_with_a_warning(capsys):
 
 
 def test_the_text_summary_shows_the_counts_without_faults(capsys):
-    assert main(["simulate", "--scenario", "paper"]) == 0
+    assert main(["simulate", "--scenario", "paper", "--preset", "paper"]) == 0
     out = capsys.readouterr().out
     for line in (r"FAILSAFE entries\s+0", r"valve fallback\s+0 periods", r"missed ECU cycles\s+0"):
         assert re.search(rf"^{line}$", out, re.M), out
@@ -59,7 +59,7 @@ def test_a_plant_whose_ecu_never_answers_exits_1(tmp_path):
     scenario = tmp_path / "short.toml"
     scenario.write_text(SHORT)
     proc = subprocess.run([sys.executable, "-m", "plant", "--interface", "virtual", "--channel",
-                           "alone", "--scenario", str(scenario), "--reply-timeout", "0.05",
+                           "alone", "--scenario", str(scenario), "--preset", "paper", "--reply-timeout", "0.05",
                            "--on-reply-timeout", "fallback",  # go on without it (the default stops)
                            "--no-secoc"],
                           cwd=ROOT, capture_output=True, text=True, timeout=120)
@@ -79,7 +79,7 @@ def test_a_grade_braked_from_t_0_is_warned_about(tmp_path, capsys):
                                      (graded, "ideal-actuator", False)):
         path = tmp_path / "graded.toml"
         path.write_text(text)
-        assert main(["simulate", "--scenario", str(path), "--controller", controller,
+        assert main(["simulate", "--scenario", str(path), "--preset", "paper", "--controller", controller,
                      "--json"]) == 0
         err = capsys.readouterr().err
         assert ("a road grade of -5 % braked from t = 0 (no cruise_s)" in err) is warned, err
@@ -97,7 +97,7 @@ def test_a_cut_off_above_every_speed_reports_the_lock_and_warns(capsys):
     """cutoff_speed=50 keeps the ABS off for the whole stop: the lock is measured against the
     fixed 10 km/h, not the ECU's cut-off, so it shows (plain braking's 9 s on `paper`), and one
     line says the ABS never engaged; exit 1."""
-    assert main(["simulate", "--ecu-set", "cutoff_speed=50", "--json"]) == 1
+    assert main(["simulate", "--preset", "paper", "--ecu-set", "cutoff_speed=50", "--json"]) == 1
     out, err = capsys.readouterr()
     k = json.loads(out)
     assert 8.5 < k["wheel_lock_s"] < 9.5, k
@@ -106,14 +106,14 @@ def test_a_cut_off_above_every_speed_reports_the_lock_and_warns(capsys):
     assert "a wheel locked for 9.0" in line and "the ABS never engaged" in line, err
     assert "--ecu-set cutoff_speed=50" in line, err
     # the same calibration in the table: the lock row shows it too
-    assert main(["simulate", "--ecu-set", "cutoff_speed=50"]) == 1
+    assert main(["simulate", "--preset", "paper", "--ecu-set", "cutoff_speed=50"]) == 1
     assert re.search(r"^wheel lock above 10 km/h\s+9\.0\d\d s$", capsys.readouterr().out, re.M)
 
 
 def test_a_wrong_wheel_radius_exits_1_naming_the_cause(capsys):
     """wheel_radius=1 (the car's is about 0.3 m): the stop is 4.7 x plain braking and the speed
     estimate is off by 3 (relative RMS); each says so, naming the setting; exit 1."""
-    assert main(["simulate", "--ecu-set", "wheel_radius=1", "--json"]) == 1
+    assert main(["simulate", "--preset", "paper", "--ecu-set", "wheel_radius=1", "--json"]) == 1
     out, err = capsys.readouterr()
     k = json.loads(out)
     assert k["stopping_distance_m"] > 4 * 113.6 and k["vehicle_speed_error_rms"] > 3.0
@@ -126,7 +126,7 @@ def test_a_wrong_wheel_radius_exits_1_naming_the_cause(capsys):
 
 def test_a_fault_run_is_not_failed_by_the_calibration_check(capsys):
     """With --fault the same warnings are given, marked, and the exit status is 0."""
-    assert main(["simulate", "--scenario", SHORT_SCENARIO, "--ecu-set", "wheel_radius=1",
+    assert main(["simulate", "--scenario", SHORT_SCENARIO, "--preset", "paper", "--ecu-set", "wheel_radius=1",
                  "--fault", "drop:0.001", "--json"]) == 0
     lines = _warnings(capsys.readouterr().err)
     assert any("brakes worse than no ABS (a fault was injected)" in line for line in lines), lines
@@ -140,7 +140,7 @@ def test_the_default_calibration_runs_no_plain_braking_comparison(capsys, monkey
         raise AssertionError("plain braking run without --ecu-set")
 
     monkeypatch.setattr(common, "plain_braking_m", refuse)
-    assert main(["simulate", "--scenario", SHORT_SCENARIO, "--json"]) == 0
+    assert main(["simulate", "--scenario", SHORT_SCENARIO, "--preset", "paper", "--json"]) == 0
     assert _warnings(capsys.readouterr().err) == []
 
 
@@ -148,7 +148,7 @@ def _failsafe_trace(episodes: list[tuple[int, int]], ecu_count: int, realtime: b
     """A short run's trace with the ECU's mode rewritten by hand: FAILSAFE (2) over each
     (first, last) sample range, ACTIVE (1) elsewhere, the ECU's own count `ecu_count`, and
     as `abs-sim run --mode realtime` marks it when `realtime`."""
-    cfg = RunConfig(load_scenario(SHORT_SCENARIO), ecu="fixed", reference="table")
+    cfg = RunConfig(load_scenario(SHORT_SCENARIO, "paper"), ecu="fixed", reference="table")
     trace = run(cfg)
     mode = np.ones_like(trace.mode)
     for first, last in episodes:
@@ -202,7 +202,7 @@ def test_an_entry_the_plant_never_saw_counts_in_lockstep(capsys):
 def test_secoc_failures_read_the_same_number_everywhere(capsys):
     """A spoofing third node: the table's SecOC row, the warning and the receiver's count in
     the fault summary give one number."""
-    assert main(["simulate", "--scenario", SHORT_SCENARIO, "--fault", "spoof:VALVE_CMD"]) == 0
+    assert main(["simulate", "--scenario", SHORT_SCENARIO, "--preset", "paper", "--fault", "spoof:VALVE_CMD"]) == 0
     out, err = capsys.readouterr()
     row = re.search(r"^SecOC failures plant VALVE_CMD\s+(\d+) authentication, (\d+) freshness$",
                     out, re.M)

@@ -45,7 +45,7 @@ def onboard_against_the_bound(scenario) -> dict:
 
 @pytest.mark.parametrize("path", HELDOUT, ids=[p.stem for p in HELDOUT])
 def test_onboard_within_the_bound_without_lock(path):
-    k = onboard_against_the_bound(load_scenario(str(path)))
+    k = onboard_against_the_bound(load_scenario(str(path), "paper"))
     assert k["vehicle_speed_error_rms"] <= 0.02, k["vehicle_speed_error_rms"]
 
 
@@ -66,6 +66,6 @@ def test_there_are_brake_gain_cars():
 
 @pytest.mark.parametrize("path", BRAKE_GAIN, ids=[p.stem for p in BRAKE_GAIN])
 def test_onboard_on_a_car_whose_brake_gain_differs(path):
-    scenario = load_scenario(str(path))
+    scenario = load_scenario(str(path), "paper")
     assert scenario.vehicle_params().brake_gain != DEFAULT_CALIBRATION.brake_gain  # not the ECU's
     onboard_against_the_bound(scenario)

@@ -209,7 +209,7 @@ def test_plant_sends_no_reference_and_ecu_cycles_without_it():
 
     codec = Codec()
     ref_id = codec.by_name["REFERENCE_SLIP"].frame_id
-    plant = PlantNode(load_scenario("paper"), "onboard", CAL.period, codec=codec)
+    plant = PlantNode(load_scenario("paper", "paper"), "onboard", CAL.period, codec=codec)
     frames = plant.outgoing()
     assert ref_id not in [fid for fid, _ in frames]
     ecu = EcuNode("fixed", CAL, codec=codec, onboard=True)
@@ -235,7 +235,7 @@ def test_closed_loop_on_paper(ecu):
     from tools.harness.closedloop import RunConfig, run
     from tools.analysis.report import run_kpis
 
-    cfg = RunConfig(load_scenario("paper"), reference="onboard", ecu=ecu)
+    cfg = RunConfig(load_scenario("paper", "paper"), reference="onboard", ecu=ecu)
     tr = run(cfg)
     k = run_kpis(tr, cfg, True)
     assert tr.stopped and k["wheel_lock_s"] == 0.0

@@ -244,7 +244,7 @@ def test_the_realtime_power_up_ends_only_on_an_authentic_ecu_diag(monkeypatch):
 
     bus = PowerUpBus()
     monkeypatch.setattr(plant_main, "time", types.SimpleNamespace(monotonic=bus.monotonic))
-    args = parse(["--mode", "realtime", "--reference", "table", "--reply-timeout", "1"])
+    args = parse(["--mode", "realtime", "--reference", "table", "--reply-timeout", "1", "--preset", "paper"])
     args.period = 0.005
     node = make_node(args, Codec(key=KEY), KEY)
     sent: dict = {}

@@ -26,7 +26,7 @@ CUTOFF_LABEL = "below cut-off"
 @pytest.fixture(scope="module")
 def short_runs():
     """One second of the paper scenario: ODAFNC, the ideal limit and no ABS."""
-    scenario = load_scenario("paper")
+    scenario = load_scenario("paper", "paper")
     main = run(RunConfig(scenario, max_time=1.0))
     ideal = run(RunConfig(scenario, controller="ideal", reference="optimizer", max_time=1.0))
     no_abs = run(RunConfig(scenario, controller="no-abs", max_time=1.0))
@@ -37,7 +37,7 @@ def short_runs():
 @pytest.fixture(scope="module")
 def cutoff_run():
     """A short dry stop from 8 m/s: ACTIVE, then STANDBY below the cut-off (10 km/h)."""
-    sc = load_scenario("paper")
+    sc = load_scenario("paper", "paper")
     from dataclasses import replace
 
     return run(RunConfig(replace(sc, v0=8.0), ecu="float"))
@@ -46,7 +46,7 @@ def cutoff_run():
 @pytest.fixture(scope="module")
 def failsafe_run():
     """The ECU's inputs lost for 0.1 s at t = 0.2 s: FAILSAFE for the rest of the stop."""
-    sc = load_scenario("paper")
+    sc = load_scenario("paper", "paper")
     from dataclasses import replace
 
     return run(RunConfig(replace(sc, v0=8.0), ecu="float",
@@ -157,3 +157,18 @@ def test_adaptation_comparison(tmp_path, short_runs):
     main, _ = short_runs
     p = plots.plot_adaptation_comparison({"a": main, "b": main}, tmp_path / "cmp.png")
     _png_ok(p)
+
+
+def test_the_realistic_cars_figures_are_its_own(tmp_path):
+    """A realistic run draws its own tyre (the Magic Formula, not Dugoff's curves) and its
+    wheels with its own radius (0.31 m): a free-rolling wheel is drawn at the car's speed."""
+    trace = run(RunConfig(load_scenario("paper", "realistic"), max_time=0.3))
+    assert trace.meta["tyre"] == "magic-formula" and trace.meta["wheel_radius"] == 0.31
+    ax = plt.figure().add_subplot()
+    plots._panel_wheels(ax, trace)
+    front = ax.get_lines()[0].get_ydata()
+    # at t = 0 the brake is still rising (the 200 ms pedal): the wheel rolls at the car's speed
+    assert front[0] == pytest.approx(trace.v[0], rel=2e-3)
+    plt.close("all")
+    path = plots.plot_tyre_curves(tmp_path / "fig5.png", tyre=trace.meta["tyre"])
+    assert mpimg.imread(path).shape[0] > 100

@@ -66,7 +66,7 @@ def test_the_plugin_is_listed(venv_python):
 
 
 def test_simulate_runs_the_plugin(venv_python):
-    done = abs_sim(venv_python, "simulate", "--controller", "pid-slip", "--json")
+    done = abs_sim(venv_python, "simulate", "--controller", "pid-slip", "--preset", "paper", "--json")
     assert done.returncode == 0, done.stderr
     k = json.loads(done.stdout)
     assert k["controller"] == "pid-slip" and k["reference"] == "table"
@@ -75,7 +75,7 @@ def test_simulate_runs_the_plugin(venv_python):
 
 
 def test_r13h_runs_the_plugin(venv_python):
-    done = abs_sim(venv_python, "r13h", "--controller", "pid-slip", "--json")
+    done = abs_sim(venv_python, "r13h", "--controller", "pid-slip", "--preset", "paper", "--json")
     report = json.loads(done.stdout)
     assert report["controller"] == "pid-slip" and report["ecu"] is None
     assert {r["test"] for r in report["rows"]} >= {"adhesion-high", "lock-high-40", "energy"}
@@ -84,7 +84,7 @@ def test_r13h_runs_the_plugin(venv_python):
 
 def test_the_ecu_process_loads_the_plugin(venv_python, tmp_path):
     """`abs-sim run`: the plug-in in the ECU process, by name, on the embedded hub."""
-    done = abs_sim(venv_python, "run", "--controller", "pid-slip", "--scenario", "wet-to-dry-60",
+    done = abs_sim(venv_python, "run", "--controller", "pid-slip", "--scenario", "wet-to-dry-60", "--preset", "paper",
                    "--log", str(tmp_path / "run.log"), "--json")
     assert done.returncode == 0, done.stderr
     k = json.loads(done.stdout)

@@ -15,7 +15,7 @@ from plant.modulator import caliper_volume
 from plant.params import BAR, CM3, COMPACT, GRAVITY
 from plant.realistic import RealisticPlant, make_plant
 from plant.road import Road
-from plant.scenario import ScenarioError, load_scenario, parse_scenario
+from plant.scenario import DEFAULT_PRESET, ScenarioError, load_scenario, parse_scenario
 from plant.surfaces import SURFACES
 from plant.tyres import ROAD_SURFACES
 from plant.vehicle import PlantInputs, released
@@ -208,7 +208,8 @@ def test_plain_braking_is_at_least_a_quarter_longer_than_the_bound(tmp_path, sur
 
 
 def test_the_presets_choose_the_car_and_the_pedal():
-    paper, real = load_scenario("paper"), load_scenario("paper", "realistic")
+    paper, real = load_scenario("paper", "paper"), load_scenario("paper", "realistic")
+    assert load_scenario("paper").preset == DEFAULT_PRESET  # a scenario that names none
     assert (paper.preset, paper.car, paper.pedal_rise) == ("paper", "paper", 0.0)
     assert (real.preset, real.car, real.pedal_rise) == ("realistic", "compact", 0.2)
     assert paper.surfaces[0] is SURFACES["dry"] and real.surfaces[0] is MF["dry"]

@@ -48,7 +48,7 @@ def both(seq, wheel_valid=True, accel_valid=True):
 
 @pytest.fixture(scope="module")
 def short_run(short_toml):
-    return run(RunConfig(load_scenario(short_toml), ecu="fixed"))
+    return run(RunConfig(load_scenario(short_toml, "paper"), ecu="fixed"))
 
 
 def test_firmware_follows_the_float_twin_on_a_recorded_stop(short_run):
@@ -335,7 +335,7 @@ def _kpis(scenario, **kw) -> dict:
     from tools.analysis.kpi import trace_kpis
 
     if isinstance(scenario, str):
-        scenario = load_scenario(scenario)
+        scenario = load_scenario(scenario, "paper")
     trace = run(RunConfig(scenario, **kw))
     return trace_kpis(trace)
 
@@ -364,7 +364,7 @@ def test_issue12_check_heldout_scenarios(name):
     """Issue 12's "Done when" on scenarios not used for tuning (tests/data/heldout/): with
     `--reference onboard` and the firmware ECU, vehicle_speed_error_rms <= 0.02, no wheel lock
     above the cut-off, within 1.05 x the bound (ideal-actuator, optimizer reference)."""
-    _check_against_the_bound(load_scenario(str(HELDOUT / f"{name}.toml")))
+    _check_against_the_bound(load_scenario(str(HELDOUT / f"{name}.toml"), "paper"))
 
 
 @pytest.mark.parametrize("name", ["heldout-wet-downhill", "heldout-uphill-snow-wet",
@@ -375,4 +375,4 @@ def test_a_drive_before_the_stop_learns_the_grade(name):
     development cases of that window, the heldout-cruise-* ones were not)."""
     from dataclasses import replace
 
-    _check_against_the_bound(replace(load_scenario(str(HELDOUT / f"{name}.toml")), cruise=1.0))
+    _check_against_the_bound(replace(load_scenario(str(HELDOUT / f"{name}.toml"), "paper"), cruise=1.0))

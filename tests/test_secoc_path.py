@@ -187,8 +187,8 @@ def _cli(*args, **kw):
 
 def test_simulate_paper_keeps_its_kpis_with_secoc_on_and_off():
     """The frames change with SecOC, the physics not: the same stop bit for bit."""
-    on = _cli("simulate", "--scenario", "paper", "--reference", "table", "--json")
-    off = _cli("simulate", "--scenario", "paper", "--reference", "table", "--json", "--no-secoc")
+    on = _cli("simulate", "--scenario", "paper", "--preset", "paper", "--reference", "table", "--json")
+    off = _cli("simulate", "--scenario", "paper", "--preset", "paper", "--reference", "table", "--json", "--no-secoc")
     assert on.returncode == 0 and off.returncode == 0, on.stderr + off.stderr
     k_on, k_off = json.loads(on.stdout), json.loads(off.stdout)
     assert k_on["stopping_distance_m"] == k_off["stopping_distance_m"] == PAPER_DISTANCE_M
@@ -260,7 +260,7 @@ def test_a_run_whose_ecu_has_the_wrong_key_says_so_and_exits_1(tmp_path, short_t
         return cfg
 
     monkeypatch.setattr(cli_run, "system_config", wrong_ecu_key)
-    status = main(["run", "--scenario", short_toml, "--json", "--log", str(tmp_path / "w.log"),
+    status = main(["run", "--scenario", short_toml, "--preset", "paper", "--json", "--log", str(tmp_path / "w.log"),
                    "--timeout", "100"])
     err = capfd.readouterr().err
     assert status == 1, err
@@ -275,7 +275,7 @@ def test_a_run_whose_ecu_has_the_wrong_key_says_so_and_exits_1(tmp_path, short_t
 def test_a_run_with_no_secoc_is_the_e2e_only_layout_and_warns(tmp_path, short_toml, capfd):
     from tools.cli import main
 
-    status = main(["run", "--scenario", short_toml, "--json", "--log", str(tmp_path / "n.log"),
+    status = main(["run", "--scenario", short_toml, "--preset", "paper", "--json", "--log", str(tmp_path / "n.log"),
                    "--timeout", "100", "--no-secoc"])
     out, err = capfd.readouterr()
     assert status == 0, err
@@ -318,18 +318,18 @@ def test_inspect_counts_the_secoc_fields_and_with_the_key_verifies_them(tmp_path
     log, key_file = tmp_path / "s.log", tmp_path / "k"
     _secured_log(log, key)
     secoc.write_key_file(key_file, key)
-    plain = _cli("inspect", str(log), "--json")
+    plain = _cli("inspect", str(log), "--preset", "paper", "--json")
     assert plain.returncode == 0, plain.stderr
     counts = json.loads(plain.stdout)["secoc"]
     assert counts["WHEEL_SPEEDS"] == {"frames": 41, "present": 41, "zero": 0, "wrong_length": 0}
-    checked = _cli("inspect", str(log), "--json", "--key-file", str(key_file))
+    checked = _cli("inspect", str(log), "--preset", "paper", "--json", "--key-file", str(key_file))
     assert checked.returncode == 0, checked.stderr
     r = json.loads(checked.stdout)
     assert r["secoc"]["WHEEL_SPEEDS"]["ok"] == 40 and r["secoc"]["WHEEL_SPEEDS"]["freshness"] == 1
     assert r["secoc"]["VALVE_CMD"]["ok"] == 40 and r["secoc"]["VALVE_CMD"]["auth"] == 1
     assert any("WHEEL_SPEEDS 1" in w and "VALVE_CMD 1" in w for w in r["warnings"])
     os.chmod(key_file, 0o644)
-    refused = _cli("inspect", str(log), "--key-file", str(key_file))
+    refused = _cli("inspect", str(log), "--preset", "paper", "--key-file", str(key_file))
     assert refused.returncode == 2 and "group or others may read" in refused.stderr
     assert refused.stderr.count("\n") == 1
 

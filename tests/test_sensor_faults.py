@@ -15,7 +15,7 @@ FAILSAFE = 2
 
 
 def faulted(short_toml, spec):
-    trace = run(RunConfig(load_scenario(short_toml), ecu="fixed", faults=(parse_fault(spec),)))
+    trace = run(RunConfig(load_scenario(short_toml, "paper"), ecu="fixed", faults=(parse_fault(spec),)))
     return trace, trace_kpis(trace)
 
 
@@ -57,7 +57,7 @@ def test_a_stuck_accelerometer_is_found_and_abs_stays_on(short_toml):
 
 
 def test_the_nominal_runs_raise_no_sensor_fault(short_toml):
-    trace = run(RunConfig(load_scenario(short_toml), ecu="fixed"))
+    trace = run(RunConfig(load_scenario(short_toml, "paper"), ecu="fixed"))
     assert np.nanmax(trace.sensor_fault) == 0
     k = trace_kpis(trace)
     assert 0.0 < k["vehicle_speed_error_rms"] <= 0.02

@@ -88,9 +88,9 @@ def test_bad_settings_on_the_command_line_exit_2(capsys, command, spec, message)
 
 def test_gamma_0_reaches_the_float_and_the_firmware_ecu(capsys, short_toml):
     """simulate --ecu-set gamma=0 equals a run with that calibration, and differs from the default."""
-    scenario = load_scenario(short_toml)
+    scenario = load_scenario(short_toml, "paper")
     for ecu in ("fixed", "float"):
-        assert cli.main(["simulate", "--scenario", short_toml, "--ecu", ecu, "--reference", "table",
+        assert cli.main(["simulate", "--scenario", short_toml, "--preset", "paper", "--ecu", ecu, "--reference", "table",
                          "--ecu-set", "gamma=0", "--json"]) == 0
         k = json.loads(capsys.readouterr().out)
         frozen = run(RunConfig(scenario, ecu=ecu, calibration=replace(DEFAULT_CALIBRATION, gamma=0.0)))
@@ -123,7 +123,7 @@ def test_every_accepted_range_end_brakes_without_error(name, text):
         return
     with np.errstate(all="raise"):
         for ecu in ("fixed", "float"):
-            tr = run(RunConfig(load_scenario("paper"), ecu=ecu, calibration=cal, max_time=0.3))
+            tr = run(RunConfig(load_scenario("paper", "paper"), ecu=ecu, calibration=cal, max_time=0.3))
             assert np.all((tr.duty_build >= 0.0) & (tr.duty_build <= 1.0))
             assert np.all(np.isfinite(tr.x)) and tr.t[-1] >= 0.3 - 1e-9
 

@@ -195,9 +195,9 @@ def lockstep_runs(tmp_path_factory, short_toml) -> dict:
             d = base / name
             d.mkdir()
             log = d / f"run{suffix}"
-            started[name, "run"] = (_cli_start(["run", "--scenario", spec, *opts, "--json",
+            started[name, "run"] = (_cli_start(["run", "--scenario", spec, "--preset", "paper", *opts, "--json",
                                                 "--log", str(log), "--timeout", "100"], d), d, log)
-            started[name, "simulate"] = (_cli_start(["simulate", "--scenario", spec, *opts,
+            started[name, "simulate"] = (_cli_start(["simulate", "--scenario", spec, "--preset", "paper", *opts,
                                                      "--json"], d), d, None)
         done = {}
         for key, (proc, d, log) in started.items():
@@ -240,7 +240,7 @@ def test_a_calibration_that_keeps_the_abs_off_fails_the_run(tmp_path, short_toml
     not the ECU's cut-off), one warning says the ABS never engaged, exit 1; inspect of its log
     reports the same lock and warns too."""
     log = tmp_path / "co.log"
-    done = cli(["run", "--scenario", short_toml, "--ecu-set", "cutoff_speed=50", "--json",
+    done = cli(["run", "--scenario", short_toml, "--preset", "paper", "--ecu-set", "cutoff_speed=50", "--json",
                 "--log", str(log)], tmp_path)
     assert done.rc == 1 and "Traceback" not in done.err, done.err
     assert done.left == []
@@ -248,7 +248,7 @@ def test_a_calibration_that_keeps_the_abs_off_fails_the_run(tmp_path, short_toml
     assert k["wheel_lock_s"] > 1.0, k
     (line,) = [w for w in done.err.splitlines() if w.startswith("abs-sim: warning: ")]
     assert "the ABS never engaged" in line and "--ecu-set cutoff_speed=50" in line, done.err
-    inspected = cli(["inspect", str(log), "--json"], tmp_path)
+    inspected = cli(["inspect", str(log), "--preset", "paper", "--json"], tmp_path)
     assert inspected.rc == 0, inspected.err
     report = json.loads(inspected.out)
     assert abs(report["wheel_lock_s"] - k["wheel_lock_s"]) <= 0.01, (report["wheel_lock_s"], k)
@@ -338,7 +338,7 @@ def test_normal_run_leaves_no_process(launcher_tmp, short_toml):
     children = Children()
     before = signal.getsignal(signal.SIGTERM), signal.getsignal(signal.SIGINT)
     try:
-        result = run_system(SystemConfig(scenario=short_toml, log=str(launcher_tmp / "r.log")),
+        result = run_system(SystemConfig(scenario=short_toml, preset="paper", log=str(launcher_tmp / "r.log")),
                             children=children)
         assert [n for n, _ in children.procs] == ["hub", "logger", "ecu", "plant"]
         assert result["exit_status"] == {"hub": 0, "logger": 0, "ecu": 0, "plant": 0}
@@ -357,7 +357,7 @@ def _assert_trace_equals_simulate(result: dict, scenario: str) -> None:
     from plant.scenario import load_scenario
     from tools.harness.closedloop import RunConfig, run, theta_meta, trace_from_rows
 
-    cfg = RunConfig(load_scenario(scenario), ecu="fixed")
+    cfg = RunConfig(load_scenario(scenario, "paper"), ecu="fixed")
     sim = run(cfg)
     got = trace_from_rows(result["plant"]["rows"], cfg, result["plant"]["stopped"])
     got.meta.update(theta_meta(cfg.calibration, result["ecu"]["theta_initial"],
@@ -471,7 +471,7 @@ def _at_work(proc: subprocess.Popen, log: Path) -> dict[int, str]:
 def test_interrupt_stops_every_process(tmp_path, how):
     """Ctrl-C (to the launcher, or to its process group as a terminal does) and SIGTERM."""
     log = tmp_path / "r.log"
-    proc = _cli_start(["run", "--scenario", "paper", "--log", str(log)], tmp_path)
+    proc = _cli_start(["run", "--scenario", "paper", "--preset", "paper", "--log", str(log)], tmp_path)
     try:
         kids = _at_work(proc, log)
         if how == "sigint-launcher":
@@ -501,7 +501,7 @@ def test_ctrl_c_during_start_up_is_one_line(tmp_path, after):
     through -X importtime): a signal before that is Python's, before any code of ours runs."""
     env = dict(os.environ, TMPDIR=str(tmp_path))
     proc = subprocess.Popen([sys.executable, "-X", "importtime", "-m", "tools.entry", "run",
-                             "--scenario", "paper", "--log", str(tmp_path / "r.log")], cwd=ROOT,
+                             "--scenario", "paper", "--preset", "paper", "--log", str(tmp_path / "r.log")], cwd=ROOT,
                             env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             start_new_session=True)
     try:
@@ -525,7 +525,7 @@ def test_ctrl_c_during_start_up_is_one_line(tmp_path, after):
 def test_sigkill_of_the_launcher_leaves_no_process(tmp_path):
     """The children die with the launcher even when it cannot stop them (SIGKILL)."""
     log = tmp_path / "r.log"
-    proc = _cli_start(["run", "--scenario", "paper", "--log", str(log)], tmp_path)
+    proc = _cli_start(["run", "--scenario", "paper", "--preset", "paper", "--log", str(log)], tmp_path)
     try:
         kids = _at_work(proc, log)
         assert sorted(c.split(" -m ")[1].split()[0] for c in kids.values()) == [
@@ -544,7 +544,7 @@ def test_a_log_another_run_is_writing_is_refused_and_left_alone(tmp_path):
     log.write_text("(0.000000) abs 100#00\n")
     with open(log, "ab") as other:  # what the other run's launcher holds
         fcntl.flock(other.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
-        done = cli(["run", "--scenario", "paper", "--log", str(log)], tmp_path, timeout=60)
+        done = cli(["run", "--scenario", "paper", "--preset", "paper", "--log", str(log)], tmp_path, timeout=60)
     assert done.rc == 2, done.err
     assert "is being written by another run" in done.err and "Traceback" not in done.err
     assert log.read_text() == "(0.000000) abs 100#00\n"  # not truncated
@@ -555,7 +555,7 @@ def test_a_log_another_run_is_writing_is_refused_and_left_alone(tmp_path):
 def test_a_full_disk_is_reported_as_a_write_error(tmp_path):
     log = tmp_path / "full.log"
     log.symlink_to("/dev/full")  # every write fails with ENOSPC
-    done = cli(["run", "--scenario", "paper", "--log", str(log)], tmp_path, timeout=120)
+    done = cli(["run", "--scenario", "paper", "--preset", "paper", "--log", str(log)], tmp_path, timeout=120)
     assert done.rc != 0
     assert re.search(r"logger: write error on .*full\.log: No space left on device; \d+ frames",
                      done.err), done.err
@@ -615,7 +615,7 @@ def _realtime(tmp_path: Path, args: list[str]) -> tuple[Done, dict]:
 
 
 def test_realtime_run_brakes_and_reports_timing(tmp_path, short_toml):
-    k, ecu = _realtime(tmp_path / "json", ["--scenario", short_toml, "--reference", "table", "--json"])
+    k, ecu = _realtime(tmp_path / "json", ["--scenario", short_toml, "--preset", "paper", "--reference", "table", "--json"])
     assert ecu["cycles"] > 0 and "start_jitter_ms" in ecu
     kpis = k.json()
     assert kpis["stopping_distance_m"] is not None and kpis["stopping_time_s"] is not None
@@ -631,7 +631,7 @@ def test_realtime_run_brakes_and_reports_timing(tmp_path, short_toml):
     # 0.06..0.14 and up to 0.1 s of wheel lock: the stop began before the ECU's first cycle)
     assert kpis["vehicle_speed_error_rms"] < 0.01
 
-    t, ecu = _realtime(tmp_path / "text", ["--scenario", short_toml, "--reference", "table"])
+    t, ecu = _realtime(tmp_path / "text", ["--scenario", short_toml, "--preset", "paper", "--reference", "table"])
     m = JITTER_LINE.search(t.out)
     assert m, t.out
     assert m.group(0).endswith(f"deadline misses {ecu['deadline_misses']}")
@@ -685,9 +685,9 @@ def test_hub_listens_on_loopback_only():
 
 @pytest.mark.skipif(not Path("/sys/class/net/vcan0").exists(), reason="no vcan0 (SocketCAN)")
 def test_socketcan_vcan0_run_equals_simulate(tmp_path, short_toml):
-    run = cli(["run", "--scenario", short_toml, "--interface", "socketcan", "--channel", "vcan0",
+    run = cli(["run", "--scenario", short_toml, "--preset", "paper", "--interface", "socketcan", "--channel", "vcan0",
                "--json", "--log", str(tmp_path / "vcan.log")], tmp_path)
-    sim = cli(["simulate", "--scenario", short_toml, "--json"], tmp_path)
+    sim = cli(["simulate", "--scenario", short_toml, "--preset", "paper", "--json"], tmp_path)
     assert run.left == []
     assert run.json() == sim.json()
     assert "hub:" not in run.err  # no embedded hub on a given interface
@@ -698,7 +698,7 @@ def test_socketcan_vcan0_run_equals_simulate(tmp_path, short_toml):
 
 @pytest.mark.parametrize("args, message", [
     (["--log", "x.txt"], "--log must end in .log (candump), .asc or .blf, got 'x.txt'"),
-    (["--scenario", "nope", "--log", "LOG"], "bad scenario: 'nope': unknown built-in scenario"),
+    (["--scenario", "nope", "--preset", "paper", "--log", "LOG"], "bad scenario: 'nope': unknown built-in scenario"),
     (["--interface", "no-such-interface", "--log", "LOG"],
      "logger exited with status 2 while starting"),
 ], ids=["log-suffix", "scenario", "interface"])
@@ -804,7 +804,7 @@ def test_bus_faults_in_run_equal_simulate(tmp_path, short_toml, spec, scenario):
         scen.write_text(Path(short_toml).read_text().replace("v0 = 15", "v0 = 15\ncruise_s = 0.5"))
         scen = str(scen)
     log = tmp_path / "fault.log"
-    args = ["--scenario", scen, "--fault", spec, "--seed", "1", "--json"]
+    args = ["--scenario", scen, "--preset", "paper", "--fault", spec, "--seed", "1", "--json"]
     run = _cli_start(["run", *args, "--log", str(log)], tmp_path)
     sim = _cli_start(["simulate", *args], tmp_path)
     run, sim = _finish(run), _finish(sim)
@@ -838,12 +838,12 @@ def test_run_rejects_bus_faults_in_realtime_with_a_message(tmp_path):
 def test_hub_elsewhere_needs_the_option_and_warns(tmp_path, short_toml):
     """--hub-host binds the embedded hub to another address (here 127.0.0.2, still loopback),
     with a warning; the nodes connect there and the run is the same."""
-    done = cli(["run", "--scenario", short_toml, "--hub-host", "127.0.0.2",
+    done = cli(["run", "--scenario", short_toml, "--preset", "paper", "--hub-host", "127.0.0.2",
                 "--log", str(tmp_path / "h.log")], tmp_path)
     assert done.rc == 0 and done.left == [], done.err
     assert "warning: the hub listens on 127.0.0.2" in done.err
     assert re.search(r"hub: ws://127\.0\.0\.2:\d+/", done.err), done.err
-    sim = cli(["simulate", "--scenario", short_toml, "--json"], tmp_path)
+    sim = cli(["simulate", "--scenario", short_toml, "--preset", "paper", "--json"], tmp_path)
     assert re.search(rf"stopping distance\s+{sim.json()['stopping_distance_m']:.3f} m", done.out), done.out
 
 
@@ -898,7 +898,7 @@ def test_inspect_reads_the_sim_time_log(lockstep_runs):
 
     run, _, log = lockstep_runs["paper", "run"]
     kpi = run.json()
-    report = inspect_log(log).report
+    report = inspect_log(log, preset="paper").report
     assert report["stopping_distance_m"] == pytest.approx(kpi["stopping_distance_m"], rel=0.01)
     assert report["stopping_time_s"] == pytest.approx(kpi["stopping_time_s"], abs=0.006)
     assert report["warnings"] == []
@@ -915,7 +915,7 @@ def test_log_time_wall_stamps_by_the_wall_clock_same_frames(lockstep_runs, launc
     and their order are those of the sim-time log of the same run."""
     log = launcher_tmp / "wall.log"
     before = time.time()
-    result = run_system(SystemConfig(scenario=short_toml, log=str(log), log_time="wall"))
+    result = run_system(SystemConfig(scenario=short_toml, preset="paper", log=str(log), log_time="wall"))
     after = time.time()
     assert result["exit_status"]["logger"] == 0
     wall = _frames(log)

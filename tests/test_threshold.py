@@ -242,7 +242,7 @@ def paper_threshold():
 
     b.ThresholdAbs.step = spy
     try:
-        trace = run(RunConfig(load_scenario("paper"), controller="threshold", ecu="float"))
+        trace = run(RunConfig(load_scenario("paper", "paper"), controller="threshold", ecu="float"))
     finally:
         b.ThresholdAbs.step = orig
     return trace, log

@@ -57,7 +57,7 @@ def test_the_plants_wheel_frames_carry_each_wheels_value():
     from plant.node import PlantNode
     from plant.scenario import load_scenario
 
-    node = PlantNode(load_scenario("paper"), "table", 0.005)
+    node = PlantNode(load_scenario("paper", "paper"), "table", 0.005)
     node.state, node.out = node.plant.step(node.state, node.valve_inputs())
     codec = node.codec
     frames = {codec.db.get_message_by_frame_id(fid).name: data for fid, data in node.outgoing()}

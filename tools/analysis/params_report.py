@@ -130,5 +130,9 @@ def text() -> str:
     """The report as aligned text tables (rich; plain when not on a terminal)."""
     lines, tables = _tables(report())
     (s_head, s_rows), (t_head, t_rows), (e_head, e_rows) = tables
-    return render("\n".join(lines), "", table(s_head, s_rows), "", table(t_head, t_rows), "",
-                  "ECU settings (--ecu-set NAME=VALUE):", table(e_head, e_rows, right=(2,)))
+    return render("The paper's car (--preset paper) and the ECU calibrated for it; the "
+                  "realistic car's figures: docs/ASSUMPTIONS.md, \"Cars\".", "",
+                  "\n".join(lines), "", table(s_head, s_rows), "", table(t_head, t_rows), "",
+                  "ECU settings (--ecu-set NAME=VALUE; the paper car's defaults, the realistic "
+                  "car's: docs/ASSUMPTIONS.md, \"Controller on the realistic car\"):",
+                  table(e_head, e_rows, right=(2,)))

@@ -43,6 +43,7 @@ from ecu.calibration import DEFAULT_CALIBRATION  # noqa: E402
 from plant.model import STOP_SPEED  # noqa: E402
 from plant.params import BAR, DEFAULT_PARAMS  # noqa: E402
 from plant.surfaces import SURFACES  # noqa: E402
+from plant.tyres import NOMINAL_LOAD, ROAD_SURFACES  # noqa: E402
 from plant.tyre import force_ratio_array  # noqa: E402
 
 DPI = 110
@@ -171,8 +172,12 @@ def _stop(trace) -> tuple[float, float, bool]:
 # --------------------------------------------------------------------------- Fig. 5
 
 
-def plot_tyre_curves(path, speeds: Sequence[float] = SPEEDS) -> Path:
-    """Fig. 5: F_x/N against slip for each named surface at three speeds, optima marked."""
+def plot_tyre_curves(path, speeds: Sequence[float] = SPEEDS, tyre: str = "paper") -> Path:
+    """Fig. 5: F_x/N against slip for each named surface of the car's tyre (plant/tyres.py
+    ROAD_SURFACES: the paper's Dugoff tyre at three speeds, the Magic Formula at its nominal
+    load), optima marked."""
+    if tyre != "paper":
+        return _plot_magic_formula_curves(path, tyre)
     slip = np.linspace(0.0, 1.0, 2001)
     fig, ax = plt.subplots(figsize=(10.0, 5.2))
     for name, surf in SURFACES.items():
@@ -203,6 +208,29 @@ def plot_tyre_curves(path, speeds: Sequence[float] = SPEEDS) -> Path:
     ax.set_xlabel("wheel slip ratio lambda (-)")
     ax.set_ylabel("longitudinal force ratio F_x / N (-)")
     ax.set_title("Longitudinal force vs wheel slip, Dugoff model (2)-(4)")
+    ax.grid(True, alpha=0.4)
+    return _save(fig, path)
+
+
+def _plot_magic_formula_curves(path, tyre: str) -> Path:
+    """Fig. 5 for the realistic car: F_x/N of the Magic Formula per named surface at the
+    nominal load (its force does not depend on the speed), optima marked."""
+    slip = np.linspace(0.0, 1.0, 1001)
+    fig, ax = plt.subplots(figsize=(10.0, 5.2))
+    for name, surf in ROAD_SURFACES[tyre].items():
+        model = surf.model
+        f = np.array([model.longitudinal_force(s, 0.0, NOMINAL_LOAD) for s in slip]) / NOMINAL_LOAD
+        (line,) = ax.plot(slip, f, color=SURFACE_COLOURS.get(name), lw=1.6,
+                          label=f"{name} (peak {surf.mu0:.3g})")
+        s_opt = model.optimal_slip(NOMINAL_LOAD)
+        ax.plot(s_opt, model.longitudinal_force(s_opt, 0.0, NOMINAL_LOAD) / NOMINAL_LOAD, "o",
+                ms=5, mfc="white", mec=line.get_color(), mew=1.5, zorder=5)
+    ax.legend(loc="upper right", fontsize=8.5, title=f"N = {NOMINAL_LOAD:g} N; o: optimum")
+    ax.set_xlim(0.0, 1.0)
+    ax.set_ylim(bottom=0.0)
+    ax.set_xlabel("wheel slip ratio lambda (-)")
+    ax.set_ylabel("longitudinal force ratio F_x / N (-)")
+    ax.set_title("Longitudinal force vs wheel slip, Magic Formula (plant/tyres.py)")
     ax.grid(True, alpha=0.4)
     return _save(fig, path)
 
@@ -238,7 +266,7 @@ def _panel_speed(ax, trace):
 
 
 def _panel_wheels(ax, trace):
-    r = DEFAULT_PARAMS.wheel_radius
+    r = trace.meta.get("wheel_radius", DEFAULT_PARAMS.wheel_radius)  # the car's
     for k in range(len(WHEELS)):
         ax.plot(trace.t, r * trace.omega[:, k], color=WHEEL_COLOURS[k], lw=1.2,
                 label=f"R omega, {WHEELS[k]}")
@@ -706,7 +734,7 @@ def plot_reference_speed(trace, path, surface_names: Sequence[str] | None = None
     ax.plot(trace.t, trace.v, color="k", lw=1.6, label="true vehicle speed v")
     ax.plot(trace.t, trace.v_est, color="tab:orange", lw=1.2, ls="--",
             label="ECU reference speed (ECU_REFSPEED)")
-    r = DEFAULT_PARAMS.wheel_radius
+    r = trace.meta.get("wheel_radius", DEFAULT_PARAMS.wheel_radius)  # the car's
     for k in range(len(WHEELS)):
         ax.plot(trace.t, r * trace.omega_meas[:, k], color=WHEEL_COLOURS[k], lw=0.7, alpha=0.6,
                 label=f"R omega measured, {WHEELS[k]}")
@@ -831,7 +859,7 @@ def write_all(out_dir, main_trace, comparison: dict,
     (created) and return their paths."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    paths = [plot_tyre_curves(out / "fig5_tyre.png"),
+    paths = [plot_tyre_curves(out / "fig5_tyre.png", tyre=main_trace.meta.get("tyre", "paper")),
              plot_reference(main_trace, out / "fig6_reference.png", surface_names)]
     paths += plot_fig7(main_trace, out / "fig7", surface_names)
     paths.append(plot_distance_comparison(comparison, out / "fig7e_distance.png"))

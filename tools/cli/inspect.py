@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 
 from dbc.secoc import KeyFileError, read_key_file
+from plant.scenario import DEFAULT_PRESET, PRESETS
 from tools.analysis import inspection
 from tools.analysis.report import finite
 from tools.cli.common import UsageError, add_json
@@ -18,7 +19,7 @@ def _do_inspect(args) -> int:
         except KeyFileError as exc:
             raise UsageError(str(exc)) from None
     try:
-        ins = inspection.inspect_log(args.log, args.dbc, key)
+        ins = inspection.inspect_log(args.log, args.dbc, key, args.preset)
     except (inspection.LogError, ValueError) as exc:  # the log, or the --dbc file
         raise UsageError(str(exc)) from None
     written = []
@@ -48,6 +49,10 @@ def add_subparser(subparsers) -> None:
                    "(the folder is made if missing)")
     p.add_argument("--csv", metavar="FILE", help="write the decoded signals, one row per period "
                    "(the file's folder must exist)")
+    p.add_argument("--preset", choices=tuple(PRESETS), default=None,
+                   help="the car the run braked (its wheel radius, its built-in scenarios' "
+                        "surfaces; a log does not say; default: the matched built-in "
+                        f"scenario's own, else {DEFAULT_PRESET})")
     p.add_argument("--dbc", metavar="PATH", default=None, help="DBC file (default: the package's dbc/abs.dbc)")
     p.add_argument("--key-file", metavar="PATH", help="the run's SecOC key (a 0600 file of 16 bytes): "
                    "verify every control frame of the log (forged or replayed frames are counted)")

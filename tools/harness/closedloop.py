@@ -265,6 +265,9 @@ def trace_from_rows(rows, cfg: RunConfig, stopped: bool, wheels: tuple[str, ...]
                  meta={"scenario": cfg.scenario.name, "controller": cfg.controller,
                        "reference": cfg.reference, "ecu": cfg.ecu,
                        "surface_names": [surf.name for surf in cfg.scenario.surfaces],
+                       # the car's, for the figures (plant/params.py)
+                       "wheel_radius": cfg.scenario.vehicle_params().wheel_radius,
+                       "tyre": cfg.scenario.vehicle_params().tyre,
                        "theta_initial": None, "theta_final": None})
 
 

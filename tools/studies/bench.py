@@ -143,7 +143,7 @@ def realtime_once(scenario_name: str = "paper") -> dict:
     for name in RUN_IMPORTS:
         importlib.import_module(name)
     cfg = RunConfig(load_scenario(scenario_name, "paper"), "odafnc", "table", "fixed",
-                    calibration=DEFAULT_CALIBRATION)  # what `abs-sim simulate` runs by default
+                    calibration=DEFAULT_CALIBRATION)  # `simulate --preset paper --reference table`
     before = set(sys.modules)
     t0 = time.perf_counter()
     trace = run(cfg)

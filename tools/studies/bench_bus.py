@@ -78,10 +78,11 @@ def round_trip(frames: int = 2000) -> dict:
 
 
 def lockstep_speed(scenario: str = "paper") -> dict:
-    """Wall time of a lockstep `abs-sim run` (launcher start to end) against simulated time."""
+    """Wall time of a lockstep `abs-sim run` (launcher start to end) against simulated time, on
+    the paper's car (the preset of the measurements in docs/BENCHMARKS.md)."""
     log = str(Path(tempfile.mkdtemp(prefix="abs-bench-")) / "bench.log")
     t0 = time.perf_counter()
-    result = run_system(SystemConfig(scenario=scenario, log=log))
+    result = run_system(SystemConfig(scenario=scenario, log=log, preset="paper"))
     wall = time.perf_counter() - t0
     sim = result["plant"]["rows"][-1][0]
     # loop_wall_s: the plant's lockstep loop alone (the rest of wall_s is start and stop)

@@ -582,6 +582,7 @@ def r13h_report(controller: str = "odafnc", reference: str = "table", ecu: str =
         raise ValueError(f"R13-H: unknown preset {preset!r} (valid: {', '.join(PRESETS)})")
     low = LOW_SURFACE[preset] if low is None else low
     setup = Setup(controller, reference, ecu, calibration, mass_kg, preset)
+    setup.has_abs  # loads a plug-in now: a broken one is refused before the k measurement
     period = setup.cal.period
     rows = []
     k_m = {}

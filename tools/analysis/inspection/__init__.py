@@ -25,11 +25,13 @@ __all__ = ["Inspection", "LogError", "LogData", "Frame", "SUFFIXES", "analyse", 
            "read_log", "text", "trace", "write_csv", "write_plots"]
 
 
-def inspect_log(path, dbc_path=None, key: bytes | None = None) -> Inspection:
-    """Read and analyse a log (LogError if it is unreadable, ValueError for a bad DBC); with
-    the run's SecOC key the control frames are verified as well."""
+def inspect_log(path, dbc_path=None, key: bytes | None = None,
+                preset: str | None = None) -> Inspection:
+    """Read and analyse a log (LogError if it is unreadable, ValueError for a bad DBC) of a
+    run on `preset`'s car (None: a matched built-in's own, else the default); with the run's
+    SecOC key the control frames are verified as well."""
     if dbc_path is None:
         db = load()
     else:
         db = load_database(dbc_path)
-    return analyse(read_log(path), db, key)
+    return analyse(read_log(path), db, key, preset)

@@ -82,9 +82,10 @@ def runs_in(log: LogData, db) -> list[int]:
     return sorted(c[0] for c in chains if c[2] >= MIN_RUN_FRAMES)
 
 
-def analyse(log: LogData, db, key: bytes | None = None) -> Inspection:
+def analyse(log: LogData, db, key: bytes | None = None, preset: str | None = None) -> Inspection:
     """Message statistics, the per-period signals and the KPIs of a log (with the run's
-    SecOC `key`, the control frames verified too); LogError for a log of several runs."""
+    SecOC `key`, the control frames verified too) of a run on `preset`'s car; LogError for a
+    log of several runs."""
     starts = runs_in(log, db)
     if len(starts) > 1:
         lines = ", ".join(str(log.frames[i].line if log.frames[i].line is not None else i + 1)
@@ -125,7 +126,7 @@ def analyse(log: LogData, db, key: bytes | None = None) -> Inspection:
     meta = {"scenario": "unknown", "controller": "unknown", "reference": "unknown", "ecu": "unknown",
             "surface_names": []}
     has_ecu = "ECU_DIAG" in r.stats or "VALVE_CMD" in r.stats
-    kpi, extra = kpis_of(cols, time_axis, meta, warnings, has_ecu)
+    kpi, extra = kpis_of(cols, time_axis, meta, warnings, has_ecu, preset)
     report = {**kpi, **report, **extra}
     report["mode_changes"] = mode_changes(r.mode_events, cols, log.frames[0].timestamp)
     report["failsafe_entries"] = [e for e in report["mode_changes"] if e["to"] == "FAILSAFE"]

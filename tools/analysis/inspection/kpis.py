@@ -15,10 +15,10 @@ import numpy as np
 from dbc import scaling
 from ecu.firmware.mode import ACTIVE, STANDBY
 from plant.model import SLIP_SPEED_FLOOR, STOP_SPEED
-from plant.params import BAR, DEFAULT_PARAMS
+from plant.params import BAR, CARS
 from plant.road_observer import ReferenceSlip
-from plant.scenario import BUILTIN_NAMES, load_scenario
-from plant.surfaces import SURFACES
+from plant.scenario import BUILTIN_NAMES, DEFAULT_PRESET, PRESETS, ScenarioError, load_scenario
+from plant.tyres import ROAD_SURFACES
 from tools.analysis.inspection.columns import WHEELS, wheel_columns
 from tools.analysis.inspection.periods import ffill, with_stop
 from tools.analysis.kpi import LOCK_SPEED, abs_engaged, kpis, speed_error_rms
@@ -31,8 +31,11 @@ REFERENCE_TOLERANCE = 0.005
 REFERENCE_MIN_SPEED = 1.0
 
 
-def kpis_of(p: dict, axis: dict, meta: dict, warnings: list, has_ecu: bool):
-    """The KPI dictionary (tools.analysis.kpi keys) and the distance cross-check."""
+def kpis_of(p: dict, axis: dict, meta: dict, warnings: list, has_ecu: bool,
+            preset: str | None = None):
+    """The KPI dictionary (tools.analysis.kpi keys) and the distance cross-check, for a run
+    on `preset`'s car (its wheel radius, its built-in scenarios' surfaces; None: each
+    built-in's own preset, else the default's)."""
     none = {"stopping_distance_m": None, "stopping_time_s": None,
             "slip_rms_error": dict.fromkeys(WHEELS), "wheel_lock_s": None,
             "slip_overshoot_at_jumps": None}
@@ -48,7 +51,15 @@ def kpis_of(p: dict, axis: dict, meta: dict, warnings: list, has_ecu: bool):
     if ok.any():  # a log that starts late: the plant's distance at the first truth frame
         i0 = int(np.flatnonzero(ok)[0])
         x += dist[i0] - x[i0]
-    r = DEFAULT_PARAMS.wheel_radius
+    _infer(q, meta, has_ecu, axis, preset)
+    scenario = meta.pop("_scenario", None)
+    # the log has the wheels' omega, not the car's radius: the matched built-in's car, else
+    # the preset's (None: the default's)
+    prm = (scenario.vehicle_params() if scenario is not None
+           else CARS[PRESETS[preset or DEFAULT_PRESET].car])
+    r = prm.wheel_radius
+    meta["wheel_radius"], meta["tyre"] = r, prm.tyre
+
     def each(name: str, fill: float | None = None) -> np.ndarray:
         """(n, wheels): the per-wheel columns of `name`, each held (ffill) from its last frame."""
         return np.column_stack([ffill(q[c]) if fill is None else ffill(q[c], fill)
@@ -59,9 +70,6 @@ def kpis_of(p: dict, axis: dict, meta: dict, warnings: list, has_ecu: bool):
     reference = each("ref")
     mode = np.nan_to_num(q["mode"], nan=float(STANDBY)).astype(int)  # no valid ECU_DIAG: not active
     surface = ffill(q["surface"]).astype(int)
-
-    _infer(q, meta, has_ecu, axis)
-    scenario = meta.pop("_scenario", None)
     if meta["controller"] == "ideal":  # no ECU: the plant's trace counts every period active
         mode = np.full_like(mode, ACTIVE)
     starts = _segment_starts(q, axis, scenario)
@@ -152,7 +160,7 @@ def _changes(q, axis) -> list[tuple[float, float]]:
     return out
 
 
-def _infer(q, meta, has_ecu, axis) -> None:
+def _infer(q, meta, has_ecu, axis, preset: str | None = None) -> None:
     """Scenario (a built-in one matching v0 and the surface changes), controller, reference."""
     period = axis["period_s"]
     v = q["v"]
@@ -161,7 +169,10 @@ def _infer(q, meta, has_ecu, axis) -> None:
     matches = []
     if axis["offset_periods"] == 0 and not math.isnan(v[0]):
         for name in BUILTIN_NAMES:
-            sc = load_scenario(name)
+            try:
+                sc = load_scenario(name, preset)
+            except ScenarioError:  # a built-in of the other car's tyre (custom-split's png)
+                continue
             if abs(sc.v0 - v[0]) > 0.011 or sc.road().spatial:  # matched by time: a schedule
                 continue
             starts = [s for s in sc.road().starts[1:] if s <= t_end]
@@ -207,7 +218,8 @@ def _infer(q, meta, has_ecu, axis) -> None:
     if scenario is not None and ref.size:
         meta["reference"] = _match_reference(q, scenario, axis)
     if meta["reference"] == "unknown" and constant:
-        table_levels = {scaling.encode_slip(s.optimal_slip) for s in SURFACES.values() if s.optimal_slip}
+        surfaces = ROAD_SURFACES[CARS[PRESETS[preset or DEFAULT_PRESET].car].tyre].values()
+        table_levels = {scaling.encode_slip(s.optimal_slip) for s in surfaces if s.optimal_slip}
         if scenario is not None or scaling.encode_slip(float(ref[0])) not in table_levels:
             meta["reference"] = f"fixed:{_short_decimal(float(ref[0]))}"
 

@@ -26,6 +26,7 @@ def trace(ins: Inspection):
     meta = {k: ins.meta[k] for k in ("scenario", "controller", "reference", "ecu")}
     meta["surface_names"] = list(ins.meta.get("surface_names", []))
     meta["source"] = ins.report["log"]["path"]
+    meta.update({k: ins.meta[k] for k in ("wheel_radius", "tyre") if ins.meta.get(k) is not None})
     meta["theta_initial"] = meta["theta_final"] = None  # the rule weights are not on the bus
     return Trace(t=a["t"], v=a["v"], x=a["x"], omega=a["omega"], slip=a["slip"],
                  reference=a["reference"], u=a["u"], pressure=a["pressure"],

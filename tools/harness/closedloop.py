@@ -247,6 +247,7 @@ def trace_from_rows(rows, cfg: RunConfig, stopped: bool, wheels: tuple[str, ...]
     (PlantNode.segment_starts), by default the scenario's time schedule."""
     a = np.array(rows, dtype=float)
     col = {name: i for i, name in enumerate(row_fields(wheels))}
+    car = cfg.scenario.vehicle_params()  # its radius and tyre, for the figures
 
     def pair(name: str) -> np.ndarray:
         return a[:, [col[c] for c in column_names(name, wheels)]]
@@ -265,9 +266,7 @@ def trace_from_rows(rows, cfg: RunConfig, stopped: bool, wheels: tuple[str, ...]
                  meta={"scenario": cfg.scenario.name, "controller": cfg.controller,
                        "reference": cfg.reference, "ecu": cfg.ecu,
                        "surface_names": [surf.name for surf in cfg.scenario.surfaces],
-                       # the car's, for the figures (plant/params.py)
-                       "wheel_radius": cfg.scenario.vehicle_params().wheel_radius,
-                       "tyre": cfg.scenario.vehicle_params().tyre,
+                       "wheel_radius": car.wheel_radius, "tyre": car.tyre,
                        "theta_initial": None, "theta_final": None})
 
 
